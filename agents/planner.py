@@ -1,0 +1,209 @@
+"""Motion planning for the xArm7 with mplib: screw motion first, RRT-Connect as fallback.
+
+Planning never raises for an unreachable or colliding goal: it returns a failed ``PlanResult`` with a
+reason, and RRT-Connect runs under a time limit so a plan always ends in bounded time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mplib
+import numpy as np
+import sapien
+from mplib.pymp.collision_detection import fcl
+
+from manilong_ms.agents.xarm7 import XArm7
+
+
+@dataclass(frozen=True)
+class Box:
+    """A box obstacle: name, half extents (3,) and world pose."""
+
+    name: str
+    half_size: tuple[float, float, float]
+    pose: sapien.Pose
+
+
+@dataclass
+class PlanResult:
+    success: bool
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
+    """(T, 7) arm joint targets, one per control step."""
+    reason: str = ""
+    method: str = ""
+
+
+def as_pose(target: sapien.Pose | np.ndarray) -> sapien.Pose:
+    """Accepts a sapien.Pose or a 4x4 homogeneous matrix."""
+    if isinstance(target, sapien.Pose):
+        return target
+    mat = np.asarray(target, dtype=np.float64)
+    if mat.shape != (4, 4):
+        raise ValueError(f"target pose must be a sapien.Pose or a 4x4 matrix, got shape {mat.shape}")
+    return sapien.Pose(mat)
+
+
+class MotionPlanner:
+    """Plans TCP-pose goals for one env's robot, with boxes (table, fixtures) as obstacles."""
+
+    def __init__(
+        self,
+        base_pose: sapien.Pose,
+        control_dt: float,
+        urdf_path: str,
+        link_names: list[str],
+        joint_names: list[str],
+        vel_scale: float = 0.9,
+        acc_scale: float = 0.9,
+        rrt_time_limit: float = 1.0,
+    ):
+        self.control_dt = control_dt
+        self.rrt_time_limit = rrt_time_limit
+        self.planner = mplib.Planner(
+            urdf=urdf_path,
+            srdf=urdf_path.replace(".urdf", ".srdf"),
+            user_link_names=link_names,
+            user_joint_names=joint_names,
+            move_group=XArm7.ee_link_name,
+            joint_vel_limits=np.ones(7) * vel_scale,
+            joint_acc_limits=np.ones(7) * acc_scale,
+        )
+        self.planner.set_base_pose(np.hstack([base_pose.p, base_pose.q]))
+        self._boxes: dict[str, Box] = {}
+
+    @classmethod
+    def for_env(cls, env, **kwargs) -> MotionPlanner:
+        """A planner for the (single, CPU) env's agent, with the env's planning obstacles loaded."""
+        base = env.unwrapped
+        robot = base.agent.robot
+        planner = cls(
+            base_pose=sapien.Pose(robot.pose.p[0].cpu().numpy(), robot.pose.q[0].cpu().numpy()),
+            control_dt=base.control_timestep,
+            urdf_path=base.agent.urdf_path,
+            link_names=[link.get_name() for link in robot.get_links()],
+            joint_names=[joint.get_name() for joint in robot.get_active_joints()],
+            **kwargs,
+        )
+        planner.set_obstacles(base.planning_obstacles())
+        return planner
+
+    def set_obstacles(self, boxes: list[Box]) -> None:
+        """Replaces all box obstacles."""
+        self._set_enabled(list(self._boxes), False)
+        self._boxes = {b.name: b for b in boxes}
+        self._set_enabled(list(self._boxes), True)
+
+    def _set_enabled(self, names: list[str], enabled: bool) -> None:
+        for name in names:
+            if enabled:
+                box = self._boxes[name]
+                size = 2 * np.asarray(box.half_size, dtype=np.float64)
+                self.planner.set_normal_object(name, fcl.CollisionObject(fcl.Box(size), box.pose.p, box.pose.q))
+            else:
+                self.planner.remove_normal_object(name)
+
+    def _ee_pose(self, full_q: np.ndarray) -> np.ndarray:
+        model = self.planner.pinocchio_model
+        model.compute_forward_kinematics(full_q)
+        return np.asarray(model.get_link_pose(self.planner.move_group_link_id))
+
+    def _ik_near(self, goal_base: np.ndarray, seed_q: np.ndarray, tol: float = 1e-3) -> np.ndarray | None:
+        """Closed-loop IK from ``seed_q`` (so the solution stays on the seed's branch); None if it misses."""
+        q = self.planner.pinocchio_model.compute_IK_CLIK(self.planner.move_group_link_id, goal_base, seed_q, [])[0]
+        pose = self._ee_pose(q)
+        if np.linalg.norm(pose[:3] - goal_base[:3]) > tol or abs(np.dot(pose[3:], goal_base[3:])) < 1 - 1e-5:
+            return None
+        return q
+
+    def _finish_on_target(self, path: np.ndarray, qpos: np.ndarray, goal_base: np.ndarray) -> np.ndarray | None:
+        """mplib's screw path stops up to a centimetre short of the goal: refine its last configuration with
+        closed-loop IK and append it. None when that does not reach the goal."""
+        full = qpos.copy()
+        full[: path.shape[1]] = path[-1]
+        refined = self._ik_near(goal_base, full, tol=2e-3)
+        if refined is None:
+            return None
+        end = refined[: path.shape[1]]
+        return path if np.abs(end - path[-1]).max() < 1e-4 else np.vstack([path, end])
+
+    def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
+        """A straight TCP line (position lerp, rotation slerp) solved by IK every centimetre / 3 degrees,
+        checked for collisions and joint jumps, then time-parameterised."""
+        start = self._ee_pose(qpos)
+        dist = float(np.linalg.norm(goal_base[:3] - start[:3]))
+        dot = float(np.clip(abs(np.dot(start[3:], goal_base[3:])), 0.0, 1.0))
+        angle = 2 * np.arccos(dot)
+        n = max(2, int(np.ceil(dist / 0.01)), int(np.ceil(angle / 0.05)))
+        q1 = goal_base[3:] if np.dot(start[3:], goal_base[3:]) >= 0 else -goal_base[3:]
+        idx = self.planner.move_group_joint_indices
+        world = self.planner.planning_world
+        path, q = [qpos[idx].copy()], qpos.copy()
+        for i in range(1, n + 1):
+            t = i / n
+            if angle > 1e-6:
+                w0, w1 = np.sin((1 - t) * angle / 2), np.sin(t * angle / 2)
+                quat = (w0 * start[3:] + w1 * q1) / np.sin(angle / 2)
+            else:
+                quat = start[3:]
+            pose = np.hstack([(1 - t) * start[:3] + t * goal_base[:3], quat / np.linalg.norm(quat)])
+            nxt = self._ik_near(pose, q)
+            if nxt is None:
+                return PlanResult(False, reason=f"linear: no IK solution {t:.0%} along the line")
+            if np.abs(nxt[idx] - q[idx]).max() > max_joint_step:
+                return PlanResult(False, reason=f"linear: joint jump {t:.0%} along the line (singularity)")
+            world.set_qpos_all(nxt[idx])
+            if world.collide():
+                return PlanResult(False, reason=f"linear: collision {t:.0%} along the line")
+            q = nxt
+            path.append(q[idx].copy())
+        _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
+        return PlanResult(True, positions, "", "linear")
+
+    def plan(
+        self,
+        qpos: np.ndarray,
+        target: sapien.Pose | np.ndarray,
+        collision: bool = True,
+        linear: bool = False,
+        ignore: tuple[str, ...] = (),
+    ) -> PlanResult:
+        """Plans from the full joint vector ``qpos`` (arm + fingers) to the world-frame TCP ``target``.
+
+        ``linear=True`` moves the TCP on a straight line (RLBench's ``linear``), or on the screw motion where
+        the line meets a singularity, never on a free RRT path; otherwise a screw motion, then RRT-Connect.
+        ``collision=False`` plans against the robot itself only (RLBench's ``ignore_collisions``);
+        ``ignore`` names obstacles to leave out (e.g. the object about to be grasped).
+        """
+        pose = as_pose(target)
+        goal = np.hstack([pose.p, pose.q])
+        qpos = np.asarray(qpos, dtype=np.float64).copy()
+        disabled = list(self._boxes) if not collision else [n for n in ignore if n in self._boxes]
+        self._set_enabled(disabled, False)
+        try:
+            # IK first: it is bounded (a fixed number of restarts), while mplib's screw loop can wander for
+            # tens of thousands of steps toward an unreachable goal and still report success
+            goal_base = self.planner.transform_goal_to_wrt_base(goal)
+            ik_status, _ = self.planner.IK(goal_base, qpos.copy())
+            if ik_status != "Success":
+                return PlanResult(False, reason=f"IK: {ik_status}")
+            line = self._plan_linear(qpos, goal_base) if linear else None
+            if line is not None and line.success:
+                return line
+            res = self.planner.plan_screw(goal, qpos.copy(), time_step=self.control_dt)
+            path = self._finish_on_target(res["position"], qpos, goal_base) if res["status"] == "Success" else None
+            if path is not None:
+                return PlanResult(True, path, "", "screw")
+            screw_reason = res["status"] if res["status"] != "Success" else "ended off target"
+            if line is not None:  # a linear move may fall back on the screw motion, never on a free path
+                return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}")
+            res = self.planner.plan_qpos_to_pose(
+                goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
+            )
+            if res["status"] == "Success":
+                return PlanResult(True, res["position"], "", "rrt_connect")
+            return PlanResult(False, reason=f"screw: {screw_reason}; rrt_connect: {res['status']}")
+        except RuntimeError as err:  # mplib raises on degenerate goals; a failed plan is a result
+            return PlanResult(False, reason=f"planner error: {err}")
+        finally:
+            self._set_enabled(disabled, True)

@@ -1,0 +1,139 @@
+"""Speed benchmarks, always as ratios to ManiSkill's own ``PickCube-v1`` measured in the same run."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+REFERENCE_TASK = "PickCube-v1"
+
+
+def _steps_per_second(env: gym.Env, steps: int, seed: int = 0) -> float:
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    shape = env.action_space.shape
+    low, high = env.action_space.low, env.action_space.high
+    actions = [torch.as_tensor(rng.uniform(low, high, shape).astype(np.float32) * 0.1) for _ in range(steps)]
+    env.step(actions[0])
+    start = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    return steps / (time.perf_counter() - start)
+
+
+def _seconds_per_call(fn, repeats: int) -> float:
+    fn()  # warm-up: the first render compiles shaders
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - start) / repeats
+
+
+def _make(task: str, **kwargs) -> gym.Env:
+    import mani_skill.envs  # noqa: F401
+
+    import manilong_ms.tasks  # noqa: F401
+
+    return gym.make(task, control_mode="pd_joint_delta_pos", **kwargs)
+
+
+@dataclass
+class SimBench:
+    """Control steps per second and seconds per point-cloud capture, ours against PickCube-v1."""
+
+    tasks: list[str] = field(default_factory=list)
+    """task ids to measure (default: every registered ManiLong task)"""
+    steps: int = 300
+    captures: int = 5
+    sim_backend: str = "physx_cpu"
+    json: bool = False
+
+    def run(self) -> dict:
+        import manilong_ms.tasks as registry
+
+        task_ids = self.tasks or sorted(registry.TASKS)
+        ref_env = _make(REFERENCE_TASK, obs_mode="state_dict", sim_backend=self.sim_backend)
+        ref_sps = _steps_per_second(ref_env, self.steps)
+        ref_env.close()
+        ref_pc_env = _make(REFERENCE_TASK, obs_mode="pointcloud", sim_backend=self.sim_backend)
+        ref_pc_env.reset(seed=0)
+        ref_capture = _seconds_per_call(lambda: ref_pc_env.unwrapped.get_obs(), self.captures)
+        ref_pc_env.close()
+        rows = []
+        for task in task_ids:
+            env = _make(task, obs_mode="state_dict", sim_backend=self.sim_backend)
+            sps = _steps_per_second(env, self.steps)
+            capture = _seconds_per_call(env.unwrapped.capture_point_cloud, self.captures)
+            env.close()
+            rows.append(
+                dict(
+                    task=task,
+                    steps_per_second=sps,
+                    steps_ratio_to_reference=sps / ref_sps,
+                    seconds_per_capture=capture,
+                    capture_ratio_to_reference=capture / ref_capture,
+                )
+            )
+        report = dict(
+            backend=self.sim_backend,
+            controller="pd_joint_delta_pos",
+            reference=dict(
+                task=REFERENCE_TASK,
+                steps_per_second=ref_sps,
+                seconds_per_capture=ref_capture,
+                capture="obs_mode=pointcloud get_obs, 1 camera 128x128",
+            ),
+            ours_capture="capture_point_cloud: 4 cameras 128x128, crop, self-filter, voxel, FPS to 4096",
+            tasks=rows,
+        )
+        if self.json:
+            print(json.dumps(report, indent=2))
+        else:
+            print(f"reference {REFERENCE_TASK}: {ref_sps:.0f} steps/s, {ref_capture * 1000:.0f} ms per point cloud")
+            for r in rows:
+                print(
+                    f"{r['task']:32s} {r['steps_per_second']:8.0f} steps/s (x{r['steps_ratio_to_reference']:.2f})"
+                    f"  {r['seconds_per_capture'] * 1000:7.0f} ms/capture (x{r['capture_ratio_to_reference']:.2f})"
+                )
+        return report
+
+
+@dataclass
+class GpuBench:
+    """Builds every task with NUM_ENVS parallel envs on physx_cuda, resets, steps, captures batched point
+    clouds and prints steps per second. Skips cleanly (exit 0) without CUDA."""
+
+    num_envs: int = 64
+    steps: int = 200
+    captures: int = 3
+    json: bool = False
+
+    def run(self) -> dict:
+        if not torch.cuda.is_available():
+            report = dict(skipped="no CUDA device: the GPU check needs physx_cuda")
+            print(json.dumps(report))
+            return report
+        import manilong_ms.tasks as registry
+
+        rows = []
+        for task in [REFERENCE_TASK, *sorted(registry.TASKS)]:
+            env = _make(task, num_envs=self.num_envs, sim_backend="physx_cuda", obs_mode="state_dict")
+            sps = _steps_per_second(env, self.steps)
+            row = dict(
+                task=task, num_envs=self.num_envs, steps_per_second=sps, env_steps_per_second=sps * self.num_envs
+            )
+            if task != REFERENCE_TASK:
+                pc = env.unwrapped.capture_point_cloud()
+                row["point_cloud_shape"] = list(pc.xyz.shape)
+                row["seconds_per_batched_capture"] = _seconds_per_call(env.unwrapped.capture_point_cloud, self.captures)
+                row["success_at_reset"] = float(env.unwrapped.evaluate()["success"].float().mean())
+            env.close()
+            rows.append(row)
+        report = dict(device=torch.cuda.get_device_name(0), tasks=rows)
+        print(json.dumps(report, indent=2) if self.json else "\n".join(map(str, rows)))
+        return report

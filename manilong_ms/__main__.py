@@ -1,0 +1,3 @@
+from manilong_ms.cli import main
+
+main()

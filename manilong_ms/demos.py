@@ -1,0 +1,225 @@
+"""Scripted demonstrations on disk, in ManiSkill's trajectory format plus what the method needs.
+
+One episode is one pair ``episode_<seed>.h5`` / ``episode_<seed>.json`` under ``<out>/<task id>/``, written
+by ManiSkill's ``RecordEpisode`` (actions, env states: replayable by ``python -m manilong_ms.replay``), with
+this package's additions inside the same h5 under ``traj_0/manilong``:
+
+- ``robot/{qpos, qvel, tcp_pose, gripper_opening}``: per control step, T+1 rows (reset included);
+  ``robot/gripper_command``: the gripper action of each of the T steps;
+- ``decisions/<k>``: the point cloud at decision frame k (before each waypoint, and at the end): ``xyz``
+  float16, ``rgb`` uint8, ``seg`` int16 instance ids, attributes ``label`` and ``step``; the id -> (name,
+  class) map is the JSON attribute ``id_map`` of ``decisions``.
+
+Files are written in a temporary folder and moved in place, the ``.json`` last: an episode exists when its
+``.json`` does, so an interrupted run leaves nothing half-written and a rerun skips finished episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import h5py
+import numpy as np
+from mani_skill.utils.wrappers import RecordEpisode
+
+from manilong_ms.agents.planner import MotionPlanner
+from manilong_ms.tasks.registry import get_task
+from manilong_ms.tasks.solver import run_solver
+
+COMPRESSION = dict(compression="gzip", compression_opts=4)
+EPISODE_FILE = re.compile(r"episode_(\d{6})\.json")
+
+
+class DemoError(RuntimeError):
+    """A demonstration file is missing or unreadable; the message names the file and the problem."""
+
+
+class _KeepOpen(gym.Wrapper):
+    """Lets RecordEpisode close its files without closing the env, which is reused for the next episode."""
+
+    def close(self):
+        pass
+
+
+class _RobotStateLog(gym.Wrapper):
+    """Logs the robot state after reset and after every step."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.rows: dict[str, list[np.ndarray]] = {}
+        self.commands: list[float] = []
+
+    def _log(self):
+        agent = self.env.unwrapped.agent
+        row = dict(
+            qpos=agent.robot.get_qpos()[0],
+            qvel=agent.robot.get_qvel()[0],
+            tcp_pose=agent.tcp.pose.raw_pose[0],
+            gripper_opening=agent.gripper_opening[0:1],
+        )
+        for k, v in row.items():
+            self.rows.setdefault(k, []).append(v.cpu().numpy().astype(np.float32))
+
+    def reset(self, **kwargs):
+        self.rows, self.commands = {}, []
+        out = self.env.reset(**kwargs)
+        self._log()
+        return out
+
+    def step(self, action):
+        out = self.env.step(action)
+        self.commands.append(float(np.asarray(action).reshape(-1)[-1]))
+        self._log()
+        return out
+
+
+@dataclass
+class EpisodeRecord:
+    seed: int
+    success: bool
+    steps: int
+    seconds: float
+    failure: str = ""
+    h5: Path | None = None
+    frames: list[dict] = field(default_factory=list)
+
+
+def make_demo_env(task_id: str, render_video: bool = False, **kwargs) -> gym.Env:
+    """The CPU env demonstrations are recorded in: joint-position control, no per-step observations."""
+    get_task(task_id)
+    return gym.make(
+        task_id,
+        obs_mode="none",
+        control_mode="pd_joint_pos",
+        render_mode="rgb_array" if render_video else None,
+        **kwargs,
+    )
+
+
+def episode_name(seed: int) -> str:
+    return f"episode_{seed:06d}"
+
+
+def record_episode(
+    env: gym.Env,
+    out_dir: Path,
+    seed: int,
+    point_clouds: bool = True,
+    video: bool = False,
+    planner: MotionPlanner | None = None,
+) -> EpisodeRecord:
+    """Runs the scripted solver once with ``seed`` and, if it succeeds, writes the episode into ``out_dir``."""
+    base = env.unwrapped
+    out_dir = Path(out_dir)
+    tmp = out_dir / f".tmp_{episode_name(seed)}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    rec = RecordEpisode(
+        _KeepOpen(env),
+        str(tmp),
+        trajectory_name=episode_name(seed),
+        save_video=video,
+        source_type="motionplanning",
+        source_desc=f"manilong-ms scripted solver for {base.task_id}",
+        video_fps=20,
+    )
+    log = _RobotStateLog(rec)
+    frames: list[dict] = []
+
+    def on_decision(label: str) -> None:
+        if point_clouds:
+            pc = base.capture_point_cloud()
+            frames.append(
+                dict(
+                    label=label,
+                    step=len(log.commands),
+                    xyz=pc.xyz[0].cpu().numpy(),
+                    rgb=pc.rgb[0].cpu().numpy(),
+                    seg=pc.seg[0].cpu().numpy(),
+                    id_map=pc.id_map,
+                )
+            )
+        else:
+            frames.append(dict(label=label, step=len(log.commands)))
+
+    outcome = run_solver(log, seed, on_decision=on_decision, planner=planner)
+    rec.close()
+    record = EpisodeRecord(seed, outcome.success, outcome.steps, outcome.seconds, outcome.failure, frames=frames)
+    if not outcome.success:
+        shutil.rmtree(tmp, ignore_errors=True)
+        return record
+    h5_path = tmp / f"{episode_name(seed)}.h5"
+    with h5py.File(h5_path, "a") as f:
+        grp = f["traj_0"].create_group("manilong")
+        robot = grp.create_group("robot")
+        for k, rows in log.rows.items():
+            robot.create_dataset(k, data=np.stack(rows), **COMPRESSION)
+        robot.create_dataset("gripper_command", data=np.asarray(log.commands, dtype=np.float32), **COMPRESSION)
+        dec = grp.create_group("decisions")
+        for k, fr in enumerate(frames):
+            g = dec.create_group(str(k))
+            g.attrs["label"], g.attrs["step"] = fr["label"], fr["step"]
+            if point_clouds:
+                g.create_dataset("xyz", data=fr["xyz"].astype(np.float16), **COMPRESSION)
+                g.create_dataset("rgb", data=fr["rgb"], **COMPRESSION)
+                g.create_dataset("seg", data=fr["seg"].astype(np.int16), **COMPRESSION)
+        if point_clouds and frames:
+            dec.attrs["id_map"] = json.dumps({str(i): list(v) for i, v in frames[0]["id_map"].items()})
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for video_file in tmp.glob("*.mp4"):
+        video_file.replace(out_dir / f"{episode_name(seed)}.mp4")
+    (tmp / h5_path.name).replace(out_dir / h5_path.name)
+    (tmp / f"{episode_name(seed)}.json").replace(out_dir / f"{episode_name(seed)}.json")
+    shutil.rmtree(tmp, ignore_errors=True)
+    record.h5 = out_dir / h5_path.name
+    return record
+
+
+def finished_seeds(out_dir: Path) -> set[int]:
+    """Seeds of the complete episodes in ``out_dir`` (those whose .json, written last, exists)."""
+    found = (EPISODE_FILE.fullmatch(p.name) for p in Path(out_dir).glob("episode_*.json"))
+    return {int(m.group(1)) for m in found if m and (Path(out_dir) / f"{episode_name(int(m.group(1)))}.h5").exists()}
+
+
+@dataclass
+class Demo:
+    """One recorded demonstration, loaded."""
+
+    task_id: str
+    seed: int
+    actions: np.ndarray
+    robot: dict[str, np.ndarray]
+    decisions: list[dict]
+    id_map: dict[int, tuple[str, str]]
+
+
+def load_demo(h5_path: Path) -> Demo:
+    """Reads an episode written by ``record_episode``; raises DemoError naming the file and what is wrong."""
+    h5_path = Path(h5_path)
+    json_path = h5_path.with_suffix(".json")
+    for p in (h5_path, json_path):
+        if not p.exists():
+            raise DemoError(f"demo file not found: {p}")
+    try:
+        meta = json.loads(json_path.read_text())
+        with h5py.File(h5_path, "r") as f:
+            traj = f["traj_0"]
+            ml = traj["manilong"]
+            robot = {k: ml["robot"][k][()] for k in ml["robot"]}
+            dec = ml["decisions"]
+            id_map = {int(k): tuple(v) for k, v in json.loads(dec.attrs.get("id_map", "{}")).items()}
+            decisions = []
+            for k in sorted(dec, key=int):
+                g = dec[k]
+                frame = dict(label=str(g.attrs["label"]), step=int(g.attrs["step"]))
+                frame.update({name: g[name][()] for name in ("xyz", "rgb", "seg") if name in g})
+                decisions.append(frame)
+            actions = traj["actions"][()]
+    except (OSError, KeyError, ValueError) as err:
+        raise DemoError(f"corrupt demo file {h5_path}: {err}") from err
+    episode = meta["episodes"][0]
+    return Demo(meta["env_info"]["env_id"], int(episode["episode_seed"]), actions, robot, decisions, id_map)

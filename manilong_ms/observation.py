@@ -1,0 +1,40 @@
+"""What a policy sees (``Observation``) and what is carried beside it for labels only (``Segmentation``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class PointCloud:
+    """A batch of fused, cropped, self-filtered, downsampled point clouds in the world frame."""
+
+    xyz: torch.Tensor  # (B, N, 3) float32
+    rgb: torch.Tensor  # (B, N, 3) uint8
+    seg: torch.Tensor  # (B, N) int16 per-point instance id (never shown to a policy)
+    id_map: dict[int, tuple[str, str]]  # id -> (object name, object class)
+
+    def index(self, i: int) -> PointCloud:
+        return PointCloud(self.xyz[i : i + 1], self.rgb[i : i + 1], self.seg[i : i + 1], self.id_map)
+
+
+@dataclass
+class Observation:
+    """One env's decision-point observation as the method consumes it: no object segmentation."""
+
+    xyz: np.ndarray  # (N, 3) float32, world frame
+    rgb: np.ndarray  # (N, 3) uint8
+    qpos: np.ndarray  # (9,) arm joints then finger joints
+    tcp_pose: np.ndarray  # (4, 4)
+    gripper_opening: float  # metres between the fingers
+
+
+@dataclass
+class Segmentation:
+    """Per-point instance ids for an ``Observation`` and the map id -> (name, class)."""
+
+    ids: np.ndarray  # (N,) int16
+    id_map: dict[int, tuple[str, str]]

@@ -1,0 +1,267 @@
+"""The base of every ManiLong task: RLBench's table, the xArm7, the four-camera rig, decision-point point clouds.
+
+Frames: the world origin is the workspace centre on the table top (RLBench's task base), +x points away from
+the robot, +y to its left, z = 0 is the table surface. The robot base stands at ``ROBOT_BASE`` on the table.
+RLBench puts the Panda's base 0.52 m behind the workspace centre; the xArm7 reaches about 0.65 m with a
+top-down gripper against the Panda's 0.85 m, so it stands 0.45 m behind instead (see README).
+
+Cameras (RLBench's exact static poses are not known; these views cover the workspace as its cameras do):
+
+- ``front``: 1.1 m in front of the workspace centre, 0.8 m up, looking back and down at it, 40 degree fov;
+- ``left_shoulder`` / ``right_shoulder``: high behind the robot, 0.45 m to each side, looking forward and
+  down at the workspace, 60 degree fov;
+- ``wrist``: on the hand, 10 cm behind the fingertips and 4 cm off-axis, looking along the approach, 60 degrees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import Camera, CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.structs.actor import Actor
+from mani_skill.utils.structs.link import Link
+
+from manilong_ms.agents.planner import Box
+from manilong_ms.agents.xarm7 import REST_QPOS, XArm7
+from manilong_ms.assets.primitives import PART_SEPARATOR
+from manilong_ms.geometry import compact, farthest_point_sample, voxel_downsample_mask
+from manilong_ms.observation import Observation, PointCloud, Segmentation
+
+ROBOT_BASE = sapien.Pose(p=[-0.45, 0.0, 0.0])
+TABLE_HEIGHT = 0.752  # RLBench's table top above the floor
+TABLE_HALF_SIZE = (0.675, 0.7, 0.02)  # x from -0.8 to 0.55, y +-0.7, 4 cm thick
+TABLE_CENTER = (-0.125, 0.0, -0.02)
+LEVELS = ("SH", "LH-1", "LH-2", "LH-3")
+
+
+def np_pose(obj, env_index: int = 0) -> sapien.Pose:
+    """The pose of an actor, link or articulation in one env, as a ``sapien.Pose`` (for the planner)."""
+    return sapien.Pose(obj.pose.p[env_index].cpu().numpy(), obj.pose.q[env_index].cpu().numpy())
+
+
+@dataclass(frozen=True)
+class PointCloudConfig:
+    """How decision-point point clouds are made from the camera rig."""
+
+    num_points: int = 4096
+    voxel_size: float = 0.005
+    workspace_min: tuple[float, float, float] = (-0.55, -0.5, -0.15)  # PerAct's bounds in our frame
+    workspace_max: tuple[float, float, float] = (0.45, 0.5, 0.85)
+    table_clearance: float = 0.005  # points lower than this above the table top are the table
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    """Task metadata: paper level, number of physical interactions, variation count and names."""
+
+    task_id: str
+    level: str
+    num_interactions: int
+    num_variations: int
+    variation_names: tuple[str, ...]
+
+
+class ManiLongEnv(BaseEnv):
+    """Base class of the ManiLong tasks. Subclasses set the class attributes below and implement
+    ``_load_task``, ``_initialize_task``, ``evaluate``, ``planning_obstacles`` and ``task_state``."""
+
+    SUPPORTED_ROBOTS = ["xarm7"]
+    SUPPORTED_REWARD_MODES = ["sparse", "none"]
+    agent: XArm7
+    task_id: ClassVar[str] = ""
+    level: ClassVar[str] = "SH"
+    num_interactions: ClassVar[int] = 3
+    variation_names: ClassVar[tuple[str, ...]] = ("default",)
+
+    def __init__(
+        self,
+        *args,
+        robot_uids: str = "xarm7",
+        variation: int | None = None,
+        camera_resolution: int = 128,
+        point_cloud: PointCloudConfig = PointCloudConfig(),
+        reward_mode: str = "sparse",
+        **kwargs,
+    ):
+        if variation is not None and not 0 <= variation < len(self.variation_names):
+            raise ValueError(f"{self.task_id}: variation {variation} out of range 0..{len(self.variation_names) - 1}")
+        self.fixed_variation = variation
+        self.camera_resolution = camera_resolution
+        self.point_cloud_config = point_cloud
+        super().__init__(*args, robot_uids=robot_uids, reward_mode=reward_mode, **kwargs)
+
+    @classmethod
+    def info(cls) -> TaskInfo:
+        return TaskInfo(cls.task_id, cls.level, cls.num_interactions, len(cls.variation_names), cls.variation_names)
+
+    # ------------------------------------------------------------------ scene
+    @property
+    def _default_sensor_configs(self):
+        res = self.camera_resolution
+        wrist_pose = sapien_utils.look_at(eye=[0.04, 0.0, 0.0], target=[0.04, 0.0, 1.0], up=[1.0, 0.0, 0.0])
+        return [
+            CameraConfig(
+                "front", sapien_utils.look_at([1.1, 0.0, 0.8], [0.0, 0.0, 0.1]), res, res, np.deg2rad(40), 0.01, 10
+            ),
+            CameraConfig(
+                "left_shoulder",
+                sapien_utils.look_at([-0.55, 0.45, 0.75], [0.1, -0.05, 0.0]),
+                res,
+                res,
+                np.deg2rad(60),
+                0.01,
+                10,
+            ),
+            CameraConfig(
+                "right_shoulder",
+                sapien_utils.look_at([-0.55, -0.45, 0.75], [0.1, 0.05, 0.0]),
+                res,
+                res,
+                np.deg2rad(60),
+                0.01,
+                10,
+            ),
+            CameraConfig(
+                "wrist", wrist_pose, res, res, np.deg2rad(60), 0.01, 10, mount=self.agent.robot.links_map["hand"]
+            ),
+        ]
+
+    @property
+    def _default_human_render_camera_configs(self):
+        return CameraConfig(
+            "render", sapien_utils.look_at([0.55, 0.55, 0.5], [-0.1, 0.0, 0.05]), 512, 512, 1.0, 0.01, 10
+        )
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, ROBOT_BASE)
+
+    def _load_scene(self, options: dict):
+        builder = self.scene.create_actor_builder()
+        builder.add_box_collision(half_size=TABLE_HALF_SIZE)
+        builder.add_box_visual(
+            half_size=TABLE_HALF_SIZE, material=sapien.render.RenderMaterial(base_color=[0.72, 0.6, 0.45, 1])
+        )
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                leg = [
+                    TABLE_CENTER[0] + sx * (TABLE_HALF_SIZE[0] - 0.05),
+                    sy * (TABLE_HALF_SIZE[1] - 0.05),
+                    -TABLE_HEIGHT / 2,
+                ]
+                builder.add_box_visual(
+                    sapien.Pose(p=np.subtract(leg, TABLE_CENTER)), [0.025, 0.025, TABLE_HEIGHT / 2 - 0.02]
+                )
+        builder.initial_pose = sapien.Pose(p=TABLE_CENTER)
+        self.table = builder.build_static(name="table")
+        self.ground = build_ground(self.scene, altitude=-TABLE_HEIGHT)
+        self._load_task(options)
+
+    def _load_task(self, options: dict):
+        raise NotImplementedError
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        with torch.device(self.device):
+            b = len(env_idx)
+            self.agent.reset(torch.tensor(REST_QPOS, dtype=torch.float32).expand(b, -1))
+            self.agent.robot.set_pose(ROBOT_BASE)
+            if not hasattr(self, "variation"):
+                self.variation = torch.zeros(self.num_envs, dtype=torch.long)
+            chosen = options.get("variation", self.fixed_variation)
+            if chosen is None:
+                self.variation[env_idx] = torch.randint(0, len(self.variation_names), (b,))
+            else:
+                if not 0 <= int(chosen) < len(self.variation_names):
+                    raise ValueError(
+                        f"{self.task_id}: variation {chosen} out of range 0..{len(self.variation_names) - 1}"
+                    )
+                self.variation[env_idx] = int(chosen)
+            self._initialize_task(env_idx, options)
+
+    def _initialize_task(self, env_idx: torch.Tensor, options: dict):
+        raise NotImplementedError
+
+    # ------------------------------------------------------------- interfaces
+    def _get_obs_extra(self, info: dict):
+        return dict(tcp_pose=self.agent.tcp.pose.raw_pose, gripper_opening=self.agent.gripper_opening)
+
+    def planning_obstacles(self) -> list[Box]:
+        """Boxes for the motion planner (env 0): the table, plus the task's fixtures."""
+        # 3 mm lower than the real top: the robot's base link stands on the table and would always collide
+        return [Box("table", TABLE_HALF_SIZE, sapien.Pose(p=np.add(TABLE_CENTER, [0, 0, -0.003])))]
+
+    def task_state(self) -> dict[str, Any]:
+        """What the scripted solver needs to know about env 0 (object poses, targets)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------ point clouds
+    def segmentation_names(self) -> dict[int, tuple[str, str]]:
+        """id -> (name, class) for every actor and link in the scene."""
+        out = {0: ("background", "background")}
+        for seg_id, obj in self.segmentation_id_map.items():
+            if isinstance(obj, Link):
+                out[seg_id] = (obj.name, "robot" if obj.articulation is self.agent.robot else obj.articulation.name)
+            elif isinstance(obj, Actor):
+                name = obj.name.split(PART_SEPARATOR)[0]
+                out[seg_id] = (name, self.object_class(name))
+        return out
+
+    def object_class(self, name: str) -> str:
+        """The class of an actor from its name (trailing indices dropped: ``cube_3`` -> ``cube``)."""
+        return name.rstrip("0123456789").rstrip("_") or name
+
+    def robot_segmentation_ids(self) -> torch.Tensor:
+        return torch.tensor([link._objs[0].entity.per_scene_id for link in self.agent.robot.links], device=self.device)
+
+    def capture_point_cloud(self) -> PointCloud:
+        """Renders the camera rig now and returns the processed point clouds of all envs."""
+        cfg = self.point_cloud_config
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        xyz, rgb, seg = [], [], []
+        for sensor in self.scene.sensors.values():
+            if not isinstance(sensor, Camera):
+                continue
+            sensor.capture()
+            images = sensor.get_obs(rgb=True, depth=False, position=True, segmentation=True)
+            pos = images["position"].float()
+            pos[..., :3] /= 1000.0
+            depth_ok = pos[..., 2] < 0
+            cam2world = sensor.get_params()["cam2world_gl"].to(pos.device)
+            homo = torch.cat([pos[..., :3], torch.ones_like(pos[..., :1])], -1).reshape(pos.shape[0], -1, 4)
+            xyz.append((homo @ cam2world.transpose(1, 2))[..., :3])
+            rgb.append(images["rgb"][..., :3].reshape(pos.shape[0], -1, 3))
+            seg.append(torch.where(depth_ok[..., None], images["segmentation"], 0).reshape(pos.shape[0], -1).long())
+        xyz, rgb, seg = torch.cat(xyz, 1), torch.cat(rgb, 1), torch.cat(seg, 1)
+        lo = torch.tensor(cfg.workspace_min, device=xyz.device)
+        hi = torch.tensor(cfg.workspace_max, device=xyz.device)
+        valid = (seg != 0) & (xyz >= lo).all(-1) & (xyz <= hi).all(-1) & (xyz[..., 2] > cfg.table_clearance)
+        valid &= ~torch.isin(seg, self.robot_segmentation_ids().to(seg.device))
+        valid = voxel_downsample_mask(xyz, valid, cfg.voxel_size)
+        valid, xyz, rgb, seg = compact(valid, xyz, rgb, seg)
+        idx = farthest_point_sample(xyz, valid, cfg.num_points)
+        take = idx[..., None].expand(-1, -1, 3)
+        return PointCloud(
+            xyz=torch.gather(xyz, 1, take).float(),
+            rgb=torch.gather(rgb, 1, take).to(torch.uint8),
+            seg=torch.gather(seg, 1, idx).to(torch.int16),
+            id_map=self.segmentation_names(),
+        )
+
+    def observe(self, env_index: int = 0) -> tuple[Observation, Segmentation]:
+        """The decision-point observation of one env and, separately, its segmentation."""
+        pc = self.capture_point_cloud()
+        i = env_index
+        obs = Observation(
+            xyz=pc.xyz[i].cpu().numpy(),
+            rgb=pc.rgb[i].cpu().numpy(),
+            qpos=self.agent.robot.get_qpos()[i].cpu().numpy(),
+            tcp_pose=self.agent.tcp.pose.to_transformation_matrix()[i].cpu().numpy(),
+            gripper_opening=float(self.agent.gripper_opening[i]),
+        )
+        return obs, Segmentation(pc.seg[i].cpu().numpy(), pc.id_map)

@@ -1,0 +1,71 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import manilong_ms.tasks  # noqa: F401
+from manilong_ms.agents.xarm7 import REST_QPOS
+from manilong_ms.agents.xarm7_urdf import ARM_LINKS, xarm7_urdf
+
+
+def test_urdf_is_generated_with_hulls_and_relative_meshes():
+    urdf = xarm7_urdf()
+    assert urdf.with_suffix(".srdf").exists()
+    text = urdf.read_text()
+    assert 'name="tcp"' in text and "left_finger_joint" in text
+    assert 'filename="/' not in text, "mesh paths must be relative for mplib"
+    for link in ARM_LINKS:
+        assert (urdf.parent / f"meshes/collision/{link}.obj.convex.stl").exists()
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make("ManiLong-StackBlocks-v1", obs_mode="state_dict", control_mode="pd_joint_delta_pos")
+    yield e
+    e.close()
+
+
+def test_zero_actions_keep_the_arm_still(env):
+    env.reset(seed=0)
+    robot = env.unwrapped.agent.robot
+    q0 = robot.get_qpos()[0, :7].clone()
+    assert torch.allclose(q0, torch.tensor(REST_QPOS[:7], dtype=torch.float32), atol=1e-4)
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    action[-1] = 1.0  # keep the gripper open
+    for _ in range(200):
+        env.step(action)
+    drift = (robot.get_qpos()[0, :7] - q0).abs().max().item()
+    assert drift < 1e-3, f"arm drifted {drift} rad in 200 zero-action steps"
+
+
+def test_rest_pose_points_the_gripper_down(env):
+    env.reset(seed=0)
+    agent = env.unwrapped.agent
+    rot = agent.tcp.pose.to_transformation_matrix()[0, :3, :3]
+    assert rot[2, 2] < -0.99, "TCP z axis (approach) should point down at rest"
+    assert agent.tcp.pose.p[0, 2] > 0.15, "TCP should start well above the table"
+    assert agent.gripper_opening[0] > 0.075
+
+
+@pytest.mark.parametrize(
+    "mode,dim", [("pd_joint_pos", 8), ("pd_joint_delta_pos", 8), ("pd_ee_pose", 7), ("pd_ee_delta_pose", 7)]
+)
+def test_controllers_step(mode, dim):
+    e = gym.make("ManiLong-StackBlocks-v1", obs_mode="state_dict", control_mode=mode)
+    e.reset(seed=0)
+    assert e.action_space.shape == (dim,)
+    agent = e.unwrapped.agent
+    tcp0 = agent.tcp.pose.p[0].clone()
+    if mode == "pd_ee_delta_pose":
+        down = np.array([0, 0, -0.5, 0, 0, 0, 1.0], dtype=np.float32)  # normalised: 5 cm down per step
+        for _ in range(10):
+            e.step(down)
+        assert agent.tcp.pose.p[0, 2] < tcp0[2] - 0.05, "a downward delta should lower the TCP"
+        assert torch.allclose(agent.tcp.pose.p[0, :2], tcp0[:2], atol=0.02), (
+            "a vertical delta should not move x, y much"
+        )
+    else:
+        for _ in range(5):
+            e.step(e.action_space.sample())
+    assert torch.isfinite(agent.robot.get_qpos()).all()
+    e.close()

@@ -1,0 +1,87 @@
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+import manilong_ms.tasks  # noqa: F401
+from manilong_ms.cli import generate
+from manilong_ms.demos import DemoError, load_demo
+from manilong_ms.replay import main as replay_main
+
+TASK = "ManiLong-StackBlocks-v1"
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos")
+    generate(TASK, num_demos=1, out=out, seed=0)
+    return out / TASK
+
+
+@pytest.mark.slow
+def test_generated_demo_has_robot_state_and_compact_point_clouds(demo_dir):
+    h5 = demo_dir / "episode_000000.h5"
+    demo = load_demo(h5)
+    T = len(demo.actions)
+    assert demo.robot["qpos"].shape == (T + 1, 9) and demo.robot["tcp_pose"].shape == (T + 1, 7)
+    assert demo.robot["gripper_command"].shape == (T,)
+    np.testing.assert_allclose(demo.robot["gripper_command"], demo.actions[:, -1])
+    assert len(demo.decisions) >= 4 * 7, "a decision frame before every waypoint"
+    frame = demo.decisions[0]
+    assert frame["xyz"].dtype == np.float16 and frame["rgb"].dtype == np.uint8 and frame["seg"].dtype == np.int16
+    assert frame["xyz"].shape == (4096, 3)
+    names = {demo.id_map[int(i)][0] for i in np.unique(frame["seg"])}
+    assert {"target_cube_0", "target_pad"} <= names
+    assert h5.stat().st_size < 5e6, "point clouds must be stored compactly"
+    meta = json.loads(h5.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_id"] == TASK and meta["episodes"][0]["success"]
+
+
+@pytest.mark.slow
+def test_generate_then_replay_round_trip(demo_dir):
+    replay_main(["--traj-path", str(demo_dir / "episode_000000.h5"), "--save-traj"])
+    replayed = list(demo_dir.glob("episode_000000.none.pd_joint_pos*.h5"))
+    assert replayed, "the replay tool should save the replayed trajectory"
+    with h5py.File(replayed[0]) as f:
+        assert f["traj_0"]["success"][-1]
+
+
+@pytest.mark.slow
+def test_rerun_skips_finished_episodes(demo_dir):
+    h5 = demo_dir / "episode_000000.h5"
+    before = h5.stat().st_mtime_ns
+    generate(TASK, num_demos=1, out=demo_dir.parent, seed=0)
+    assert h5.stat().st_mtime_ns == before
+
+
+def test_missing_and_corrupt_demo_files_give_clear_errors(tmp_path):
+    with pytest.raises(DemoError, match="not found"):
+        load_demo(tmp_path / "episode_000123.h5")
+    bad = tmp_path / "episode_000001.h5"
+    bad.write_bytes(b"not an hdf5 file")
+    bad.with_suffix(".json").write_text(json.dumps({"episodes": [{}], "env_info": {}}))
+    with pytest.raises(DemoError, match="corrupt"):
+        load_demo(bad)
+
+
+def test_cli_rejects_unknown_task_id():
+    res = subprocess.run(
+        [sys.executable, "-m", "manilong_ms", "solve", "--task", "ManiLong-Nope-v1", "--episodes", "1"],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2
+    assert "unknown task id 'ManiLong-Nope-v1'" in res.stderr and "ManiLong-StackBlocks-v1" in res.stderr
+
+
+def test_cli_lists_tasks_as_json():
+    res = subprocess.run([sys.executable, "-m", "manilong_ms", "tasks", "--json"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    rows = {r["task_id"]: r for r in json.loads(res.stdout)}
+    assert (
+        rows["ManiLong-StackBlocks-v1"]["level"] == "LH-3" and rows["ManiLong-StackBlocks-v1"]["num_interactions"] == 12
+    )
+    assert rows["ManiLong-OpenDrawer-v1"]["num_variations"] == 3

@@ -1,0 +1,109 @@
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import manilong_ms.tasks  # noqa: F401
+from manilong_ms.assets.drawer_chest import HANDLE_POSITIONS
+from manilong_ms.tasks.short_horizon.open_drawer import CHEST_XY, CHEST_XY_RANGE, CHEST_YAW, CHEST_YAW_RANGE
+from manilong_ms.tasks.solver import run_solver
+
+TASK = "ManiLong-OpenDrawer-v1"
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(TASK, control_mode="pd_joint_pos", obs_mode="state_dict")
+    yield e
+    e.close()
+
+
+def _chest_xy_yaw(env) -> tuple[np.ndarray, float]:
+    pose = env.unwrapped.chest.pose
+    w, z = float(pose.q[0, 0]), float(pose.q[0, 3])
+    return pose.p[0, :2].numpy(), 2 * math.atan2(z, w)
+
+
+def _open(env, drawer: int, opening: float) -> None:
+    u = env.unwrapped
+    qpos = torch.zeros(1, 3)
+    qpos[0, u.drawer_dofs[drawer]] = opening
+    u.chest.set_qpos(qpos)
+
+
+def test_success_is_false_at_reset_and_the_chest_stays_in_its_range(env):
+    variations = set()
+    for seed in range(20):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        assert not u.evaluate()["success"].any(), f"success at reset for seed {seed}"
+        assert torch.equal(u.drawer_openings(), torch.zeros(1, 3)), "drawers must start closed"
+        xy, yaw = _chest_xy_yaw(env)
+        assert np.all(np.abs(xy - CHEST_XY) <= np.array(CHEST_XY_RANGE) + 1e-6), xy
+        assert abs(yaw - CHEST_YAW) <= CHEST_YAW_RANGE + 1e-6, yaw
+        variations.add(int(u.variation[0]))
+    assert variations == {0, 1, 2}, "all three drawers should be sampled"
+
+
+def test_zero_actions_never_succeed_and_leave_the_drawers_shut():
+    e = gym.make(TASK, control_mode="pd_joint_delta_pos", obs_mode="state_dict")
+    try:
+        for variation in range(3):
+            e.reset(seed=variation, options=dict(variation=variation))
+            for _ in range(50):
+                _, _, _, _, info = e.step(torch.zeros(e.action_space.shape))
+                assert not info["success"].any()
+            assert e.unwrapped.drawer_openings().abs().max() < 1e-3, "holding still must not move any drawer"
+    finally:
+        e.close()
+
+
+def test_same_seed_same_initial_chest_pose_and_different_seeds_differ(env):
+    def pose(seed):
+        env.reset(seed=seed)
+        return env.unwrapped.chest.pose.raw_pose.clone(), int(env.unwrapped.variation[0])
+
+    a, va = pose(7)
+    b, vb = pose(7)
+    c, _ = pose(8)
+    assert torch.equal(a, b) and va == vb
+    assert not torch.allclose(a, c)
+
+
+def test_success_detects_the_chosen_drawer_pulled_out(env):
+    u = env.unwrapped
+    for chosen in range(3):
+        env.reset(seed=3, options=dict(variation=chosen))
+        _open(env, chosen, 0.2)
+        assert u.evaluate()["success"].all(), "the chosen drawer 0.2 m out must succeed"
+        hold = torch.cat([u.agent.robot.get_qpos()[0, :7], torch.ones(1)])
+        _, _, _, _, info = env.step(hold)
+        assert info["success"].all(), "an opened drawer must stay open"
+        _open(env, chosen, 0.1)
+        assert not u.evaluate()["success"].any(), "0.1 m is not enough"
+        _open(env, (chosen + 1) % 3, 0.2)
+        assert not u.evaluate()["success"].any(), "another drawer does not count"
+
+
+def test_task_state_handle_is_on_the_chosen_drawer_and_moves_with_it(env):
+    u = env.unwrapped
+    env.reset(seed=5, options=dict(variation=1))
+    state = u.task_state()
+    xy, yaw = _chest_xy_yaw(env)
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy, hz = HANDLE_POSITIONS[1]
+    expected = np.array([xy[0] + c * hx - s * hy, xy[1] + s * hx + c * hy, hz])
+    np.testing.assert_allclose(state["handle"].p, expected, atol=1e-5)
+    np.testing.assert_allclose(state["pull_direction"], [-s, c, 0.0], atol=1e-5)
+    _open(env, 1, 0.2)
+    moved = u.task_state()["handle"].p
+    np.testing.assert_allclose(moved, expected + 0.2 * np.array([-s, c, 0.0]), atol=1e-5)
+
+
+@pytest.mark.slow
+def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
+    outcomes = [run_solver(env, seed) for seed in range(100, 120)]
+    solved = sum(o.success for o in outcomes)
+    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]

@@ -1,0 +1,66 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import sapien
+
+import manilong_ms.tasks  # noqa: F401
+from manilong_ms.agents.planner import Box, MotionPlanner
+from manilong_ms.tasks.sampling import top_down_quat
+from manilong_ms.tasks.solver import Executor, SolverFailed
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make("ManiLong-StackBlocks-v1", obs_mode="none", control_mode="pd_joint_pos")
+    e.reset(seed=0)
+    yield e
+    e.close()
+
+
+@pytest.fixture()
+def planner(env):
+    env.reset(seed=0)
+    return MotionPlanner.for_env(env)
+
+
+def _qpos(env):
+    return env.unwrapped.agent.robot.get_qpos()[0].numpy()
+
+
+def test_reachable_pose_is_planned_and_reached(env, planner):
+    target = sapien.Pose([0.05, 0.15, 0.15], top_down_quat(0.3))
+    ex = Executor(env, planner)
+    result = ex.move(target)
+    assert result.success and result.path.shape[1] == 7
+    tcp = env.unwrapped.agent.tcp.pose
+    assert np.linalg.norm(tcp.p[0].numpy() - target.p) < 0.01
+    assert abs(abs(float(np.dot(tcp.q[0].numpy(), target.q))) - 1) < 1e-3
+
+
+def test_unreachable_pose_is_a_failed_result(planner, env):
+    result = planner.plan(_qpos(env), sapien.Pose([1.5, 0.0, 0.2], top_down_quat(0.0)))
+    assert not result.success and "IK" in result.reason
+    with pytest.raises(ValueError, match="4x4"):
+        planner.plan(_qpos(env), np.eye(3))
+
+
+def test_pose_inside_the_table_fails_with_collision_checking(planner, env):
+    inside = sapien.Pose([0.0, 0.1, -0.05], top_down_quat(0.0))
+    assert not planner.plan(_qpos(env), inside, collision=True).success
+
+
+def test_collision_flag_switches_obstacles(planner, env):
+    goal = sapien.Pose([0.0, 0.2, 0.1], top_down_quat(0.0))
+    planner.set_obstacles([Box("wall", (0.1, 0.1, 0.1), sapien.Pose([0.0, 0.2, 0.1]))])
+    blocked = planner.plan(_qpos(env), goal, collision=True)
+    free = planner.plan(_qpos(env), goal, collision=False)
+    assert not blocked.success
+    assert free.success
+    planner.set_obstacles([])
+    assert planner.plan(_qpos(env), goal, collision=True).success
+
+
+def test_executor_raises_solver_failed_with_label(env, planner):
+    ex = Executor(env, planner)
+    with pytest.raises(SolverFailed, match="far_away"):
+        ex.move(sapien.Pose([2.0, 0.0, 0.2], top_down_quat(0.0)), label="far_away")

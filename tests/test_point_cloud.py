@@ -1,0 +1,55 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import manilong_ms.tasks  # noqa: F401
+from manilong_ms.observation import Observation
+from manilong_ms.tasks.base import PointCloudConfig
+
+
+@pytest.fixture(scope="module", params=["ManiLong-StackBlocks-v1", "ManiLong-OpenDrawer-v1"])
+def env(request):
+    e = gym.make(request.param, obs_mode="none", control_mode="pd_joint_pos")
+    e.reset(seed=3)
+    yield e
+    e.close()
+
+
+def test_point_cloud_has_n_points_inside_the_workspace_and_none_on_robot_or_table(env):
+    base = env.unwrapped
+    cfg = base.point_cloud_config
+    pc = base.capture_point_cloud()
+    assert pc.xyz.shape == (1, cfg.num_points, 3) and pc.rgb.shape == (1, cfg.num_points, 3)
+    assert pc.seg.shape == (1, cfg.num_points)
+    xyz = pc.xyz[0].numpy()
+    assert (xyz[:, 2] > cfg.table_clearance).all(), "no point on or under the table"
+    assert (xyz >= np.array(cfg.workspace_min) - 1e-6).all() and (xyz <= np.array(cfg.workspace_max) + 1e-6).all()
+    classes = {pc.id_map[int(i)][1] for i in np.unique(pc.seg[0].numpy())}
+    assert "robot" not in classes and "table" not in classes and "ground" not in classes
+    assert len(classes) >= 1
+    robot_ids = set(base.robot_segmentation_ids().tolist())
+    assert not robot_ids & set(pc.seg[0].tolist())
+
+
+def test_every_task_object_is_seen(env):
+    base = env.unwrapped
+    pc = base.capture_point_cloud()
+    seen = {pc.id_map[int(i)][0] for i in np.unique(pc.seg[0].numpy())}
+    movable = {name for name, cls in pc.id_map.values() if cls not in ("robot", "table", "ground", "background")}
+    # every object of the task except at most one fully occluded part is visible to the 4-camera rig
+    assert len(movable - seen) <= 1, f"not seen: {movable - seen}"
+
+
+def test_observation_carries_no_segmentation(env):
+    obs, seg = env.unwrapped.observe()
+    assert isinstance(obs, Observation)
+    assert not hasattr(obs, "seg") and not hasattr(obs, "ids")
+    assert obs.xyz.dtype == np.float32 and obs.rgb.dtype == np.uint8 and obs.tcp_pose.shape == (4, 4)
+    assert seg.ids.shape == (obs.xyz.shape[0],)
+
+
+def test_point_count_is_configurable():
+    e = gym.make("ManiLong-StackBlocks-v1", obs_mode="none", point_cloud=PointCloudConfig(num_points=512))
+    e.reset(seed=0)
+    assert e.unwrapped.capture_point_cloud().xyz.shape == (1, 512, 3)
+    e.close()
