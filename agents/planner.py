@@ -116,6 +116,24 @@ class MotionPlanner:
             return None
         return q
 
+    def _reachable(self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = 20) -> bool:
+        """Whether a collision-free IK solution exists: closed-loop IK from ``qpos``, then from a fixed,
+        seeded set of start configurations (mplib's own IK restarts from an unseeded random state)."""
+        idx = self.planner.move_group_joint_indices
+        lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
+        rng = np.random.default_rng(0)
+        for k in range(restarts + 1):
+            seed_q = qpos.copy()
+            if k:
+                seed_q[idx] = rng.uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi))
+            q = self._ik_near(goal_base, seed_q)
+            if q is None or (q[idx] < lo - 1e-3).any() or (q[idx] > hi + 1e-3).any():
+                continue
+            self.planner.planning_world.set_qpos_all(q[idx])
+            if not self.planner.planning_world.collide_full():
+                return True
+        return False
+
     def _finish_on_target(self, path: np.ndarray, qpos: np.ndarray, goal_base: np.ndarray) -> np.ndarray | None:
         """mplib's screw path stops up to a centimetre short of the goal: refine its last configuration with
         closed-loop IK and append it. None when that does not reach the goal."""
@@ -184,9 +202,8 @@ class MotionPlanner:
             # IK first: it is bounded (a fixed number of restarts), while mplib's screw loop can wander for
             # tens of thousands of steps toward an unreachable goal and still report success
             goal_base = self.planner.transform_goal_to_wrt_base(goal)
-            ik_status, _ = self.planner.IK(goal_base, qpos.copy())
-            if ik_status != "Success":
-                return PlanResult(False, reason=f"IK: {ik_status}")
+            if not self._reachable(goal_base, qpos):
+                return PlanResult(False, reason="IK: no collision-free solution reaches the pose")
             line = self._plan_linear(qpos, goal_base) if linear else None
             if line is not None and line.success:
                 return line

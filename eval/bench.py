@@ -39,7 +39,7 @@ def _make(task: str, **kwargs) -> gym.Env:
 
     import manilong_ms.tasks  # noqa: F401
 
-    return gym.make(task, control_mode="pd_joint_delta_pos", **kwargs)
+    return gym.make(task, control_mode="pd_joint_delta_pos", reward_mode="sparse", **kwargs)
 
 
 @dataclass
@@ -48,7 +48,7 @@ class SimBench:
 
     tasks: list[str] = field(default_factory=list)
     """task ids to measure (default: every registered ManiLong task)"""
-    steps: int = 300
+    steps: int = 500
     captures: int = 5
     sim_backend: str = "physx_cpu"
     json: bool = False
@@ -82,6 +82,7 @@ class SimBench:
         report = dict(
             backend=self.sim_backend,
             controller="pd_joint_delta_pos",
+            reward_mode="sparse",
             reference=dict(
                 task=REFERENCE_TASK,
                 steps_per_second=ref_sps,

@@ -39,6 +39,11 @@ TABLE_HEIGHT = 0.752  # RLBench's table top above the floor
 TABLE_HALF_SIZE = (0.675, 0.7, 0.02)  # x from -0.8 to 0.55, y +-0.7, 4 cm thick
 TABLE_CENTER = (-0.125, 0.0, -0.02)
 LEVELS = ("SH", "LH-1", "LH-2", "LH-3")
+STATIC_CAMERAS = {  # name: (eye, look-at target, vertical fov in degrees), world frame
+    "front": ((1.1, 0.0, 0.8), (0.0, 0.0, 0.1), 40),
+    "left_shoulder": ((-0.55, 0.45, 0.75), (0.1, -0.05, 0.0), 60),
+    "right_shoulder": ((-0.55, -0.45, 0.75), (0.1, 0.05, 0.0), 60),
+}
 
 
 def np_pose(obj, env_index: int = 0) -> sapien.Pose:
@@ -105,33 +110,13 @@ class ManiLongEnv(BaseEnv):
     @property
     def _default_sensor_configs(self):
         res = self.camera_resolution
-        wrist_pose = sapien_utils.look_at(eye=[0.04, 0.0, 0.0], target=[0.04, 0.0, 1.0], up=[1.0, 0.0, 0.0])
-        return [
-            CameraConfig(
-                "front", sapien_utils.look_at([1.1, 0.0, 0.8], [0.0, 0.0, 0.1]), res, res, np.deg2rad(40), 0.01, 10
-            ),
-            CameraConfig(
-                "left_shoulder",
-                sapien_utils.look_at([-0.55, 0.45, 0.75], [0.1, -0.05, 0.0]),
-                res,
-                res,
-                np.deg2rad(60),
-                0.01,
-                10,
-            ),
-            CameraConfig(
-                "right_shoulder",
-                sapien_utils.look_at([-0.55, -0.45, 0.75], [0.1, 0.05, 0.0]),
-                res,
-                res,
-                np.deg2rad(60),
-                0.01,
-                10,
-            ),
-            CameraConfig(
-                "wrist", wrist_pose, res, res, np.deg2rad(60), 0.01, 10, mount=self.agent.robot.links_map["hand"]
-            ),
+        configs = [
+            CameraConfig(name, sapien_utils.look_at(eye, target), res, res, np.deg2rad(fov), 0.01, 10)
+            for name, (eye, target, fov) in STATIC_CAMERAS.items()
         ]
+        wrist = sapien_utils.look_at(eye=[0.04, 0.0, 0.0], target=[0.04, 0.0, 1.0], up=[1.0, 0.0, 0.0])
+        hand = self.agent.robot.links_map["hand"]
+        return [*configs, CameraConfig("wrist", wrist, res, res, np.deg2rad(60), 0.01, 10, mount=hand)]
 
     @property
     def _default_human_render_camera_configs(self):

@@ -6,6 +6,8 @@ from collections.abc import Callable
 
 from mani_skill.utils.registration import register_env
 
+from manilong_ms.tasks.base import LEVELS
+
 TASKS: dict[str, type] = {}
 SOLVERS: dict[str, Callable] = {}
 
@@ -14,6 +16,8 @@ def register_task(task_id: str, max_episode_steps: int):
     """Class decorator: registers a ManiLong task with ManiSkill (and gymnasium) and with ``TASKS``."""
 
     def wrap(cls):
+        if cls.level not in LEVELS:
+            raise ValueError(f"{task_id}: level {cls.level!r} is not one of {LEVELS}")
         cls.task_id = task_id
         TASKS[task_id] = cls
         return register_env(task_id, max_episode_steps=max_episode_steps)(cls)

@@ -1,0 +1,19 @@
+import pytest
+import torch
+
+from manilong_ms.eval.bench import GpuBench, SimBench
+
+
+def test_sim_bench_reports_ratios_to_pickcube_measured_in_the_same_run():
+    report = SimBench(tasks=["ManiLong-StackBlocks-v1"], steps=5, captures=1).run()
+    ref = report["reference"]
+    assert ref["task"] == "PickCube-v1" and ref["steps_per_second"] > 0 and ref["seconds_per_capture"] > 0
+    (row,) = report["tasks"]
+    assert row["steps_ratio_to_reference"] == pytest.approx(row["steps_per_second"] / ref["steps_per_second"])
+    assert row["capture_ratio_to_reference"] == pytest.approx(row["seconds_per_capture"] / ref["seconds_per_capture"])
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the behaviour without CUDA")
+def test_gpu_check_skips_cleanly_without_cuda(capsys):
+    report = GpuBench(num_envs=4, steps=2).run()
+    assert "skipped" in report and "CUDA" in capsys.readouterr().out
