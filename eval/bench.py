@@ -138,3 +138,44 @@ class GpuBench:
         report = dict(device=torch.cuda.get_device_name(0), tasks=rows)
         print(json.dumps(report, indent=2) if self.json else "\n".join(map(str, rows)))
         return report
+
+
+@dataclass
+class GenerateBench:
+    """Demonstrations per minute per worker for each task, with and without decision-frame point clouds
+    (one worker process, scripted solver, files written to a temporary folder)."""
+
+    tasks: list[str] = field(default_factory=list)
+    """task ids to measure (default: every registered ManiLong task)"""
+    demos: int = 3
+    json: bool = False
+
+    def run(self) -> dict:
+        import tempfile
+        from pathlib import Path
+
+        import manilong_ms.tasks as registry
+        from manilong_ms.datasets import _env_and_planner, generate_episode
+
+        rows = []
+        for task in self.tasks or sorted(registry.TASKS):
+            _env_and_planner(task, video=False)  # build the env outside the timing
+            row = dict(task=task)
+            for label, pcs in (("with_point_clouds", True), ("without_point_clouds", False)):
+                with tempfile.TemporaryDirectory() as tmp:
+                    start = time.perf_counter()
+                    for k in range(self.demos):
+                        generate_episode(task, "train", str(Path(tmp)), k, point_clouds=pcs, video=False)
+                    minutes = (time.perf_counter() - start) / 60
+                row[f"demos_per_minute_{label}"] = self.demos / minutes
+            rows.append(row)
+        report = dict(workers=1, demos_per_task=self.demos, tasks=rows)
+        if self.json:
+            print(json.dumps(report, indent=2))
+        else:
+            for r in rows:
+                print(
+                    f"{r['task']:34s} {r['demos_per_minute_with_point_clouds']:6.1f} demos/min with point clouds, "
+                    f"{r['demos_per_minute_without_point_clouds']:6.1f} without"
+                )
+        return report

@@ -1,4 +1,4 @@
-"""The ``manilong`` command line: ``tasks``, ``solve``, ``generate``, ``demo``, ``bench sim``, ``bench gpu``."""
+"""The ``manilong`` command line: ``tasks``, ``solve``, ``generate``, ``dataset check``, ``demo``, ``bench``."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import json
 import sys
 from dataclasses import asdict
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 from tqdm import tqdm
 
-from manilong_ms.eval.bench import GpuBench, SimBench
+from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
 
 
 def _tasks():
@@ -67,80 +67,87 @@ def solve(
 
 
 def generate(
-    task: str,
+    task: str | None = None,
+    suite: Literal["slice"] | None = None,
     num_demos: int = 10,
+    split: Literal["train", "oneshot"] = "train",
     out: Path = Path("demos"),
-    seed: int = 0,
+    workers: int = 1,
     point_clouds: bool = True,
     video: bool = False,
-    max_seeds: int | None = None,
 ) -> None:
-    """Record NUM_DEMOS successful scripted demonstrations of TASK into OUT/TASK/ (resumable).
+    """Record scripted demonstrations into OUT (resumable: finished episodes are skipped) and write
+    OUT/manifest.json. Either one TASK (NUM_DEMOS episodes of SPLIT) or a whole SUITE: ``slice`` is the
+    vertical slice (100 demos of each short-horizon training task, one demo of each long-horizon task, and the
+    long-horizon evaluation seeds). Episode k always uses the same seed; see manilong_ms.datasets."""
+    from manilong_ms.datasets import Job, Plan, slice_plan
+    from manilong_ms.datasets import generate as run
 
-    Seeds SEED, SEED+1, ... are tried in order; a seed the solver fails is noted in failed_seeds.json and
-    skipped, so a rerun of the same command continues where the last one stopped."""
-    from manilong_ms.agents.planner import MotionPlanner
-    from manilong_ms.cache import atomic_write_text
-    from manilong_ms.demos import finished_seeds, make_demo_env, record_episode
-
-    out_dir = Path(out) / task
-    out_dir.mkdir(parents=True, exist_ok=True)
-    failed_path = out_dir / "failed_seeds.json"
-    failed = set(json.loads(failed_path.read_text())) if failed_path.exists() else set()
-    done = finished_seeds(out_dir)
-    limit = max_seeds if max_seeds is not None else 3 * num_demos + 10
-    env = make_demo_env(task, render_video=video)
-    env.reset(seed=seed)
-    planner = MotionPlanner.for_env(env)
-    bar = tqdm(total=num_demos, initial=min(len(done), num_demos), desc=f"generate {task}", file=sys.stderr)
-    s = seed
-    while len(done) < num_demos and s < seed + limit:
-        if s not in done and s not in failed:
-            rec = record_episode(env, out_dir, s, point_clouds=point_clouds, video=video, planner=planner)
-            if rec.success:
-                done.add(s)
-                bar.update(1)
-            else:
-                failed.add(s)
-                atomic_write_text(failed_path, json.dumps(sorted(failed)))
-                tqdm.write(f"seed {s}: solver failed ({rec.failure or 'goal not reached'}), skipped", file=sys.stderr)
-        s += 1
-    bar.close()
-    env.close()
-    print(json.dumps(dict(task=task, out=str(out_dir), demos=len(done), failed_seeds=sorted(failed))))
-    if len(done) < num_demos:
-        raise SystemExit(f"only {len(done)} of {num_demos} demos after trying {limit} seeds")
+    if (task is None) == (suite is None):
+        raise SystemExit("manilong generate: give exactly one of --task or --suite")
+    plan = slice_plan() if suite == "slice" else Plan([Job(task, split, num_demos)])
+    manifest = run(plan, out, workers=workers, point_clouds=point_clouds, video=video)
+    print(
+        json.dumps(
+            dict(
+                out=str(out),
+                episodes=manifest["num_episodes"],
+                total_bytes=manifest["total_bytes"],
+                generation_seconds=round(manifest["generation_seconds"], 1),
+            )
+        )
+    )
 
 
-def demo(out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1", seed: int = 0) -> None:
+def demo(out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1") -> None:
     """The quick-start job: one demonstration, its video and a picture of its first fused point cloud."""
     from manilong_ms.demos import episode_name, load_demo
     from manilong_ms.visualize import plot_point_cloud
 
-    generate(task, num_demos=1, out=out, seed=seed, video=True)
-    out_dir = Path(out) / task
-    h5 = sorted(out_dir.glob("episode_*.h5"))[0]
+    generate(task, num_demos=1, out=out, video=True)
+    split_dir = Path(out) / task / "train"
+    h5 = split_dir / f"{episode_name(0)}.h5"
     d = load_demo(h5)
     first = d.decisions[0]
     png = plot_point_cloud(
         first["xyz"],
         first["seg"],
         d.id_map,
-        out_dir / f"{episode_name(d.seed)}_pointcloud.png",
+        split_dir / f"{episode_name(0)}_pointcloud.png",
         title=f"{task} seed {d.seed}: first decision frame ({len(first['xyz'])} points)",
     )
-    mp4 = out_dir / f"{episode_name(d.seed)}.mp4"
+    mp4 = split_dir / f"{episode_name(0)}.mp4"
     print(f"demonstration: {h5}\nvideo: {mp4 if mp4.exists() else '(not written)'}\npoint cloud: {png}")
+
+
+def dataset(
+    action: tyro.conf.Positional[Literal["check"]],
+    path: tyro.conf.Positional[Path],
+    replay_states: bool = True,
+) -> None:
+    """Dataset tools. ``check DIR``: validate a dataset folder against its manifest (every episode readable,
+    sizes and checksums, point clouds present, splits disjoint and, with --replay-states, each episode's seed
+    reproducing its recorded initial state); prints every problem and exits 1 if there is any."""
+    from manilong_ms.datasets import check_dataset
+
+    problems = check_dataset(path, replay_states=replay_states)
+    for line in problems:
+        print(f"PROBLEM {line}")
+    print(json.dumps(dict(dataset=str(path), ok=not problems, problems=len(problems))))
+    if problems:
+        raise SystemExit(1)
 
 
 def bench(
     cmd: Annotated[
-        Annotated[SimBench, tyro.conf.subcommand("sim")] | Annotated[GpuBench, tyro.conf.subcommand("gpu")],
+        Annotated[SimBench, tyro.conf.subcommand("sim")]
+        | Annotated[GpuBench, tyro.conf.subcommand("gpu")]
+        | Annotated[GenerateBench, tyro.conf.subcommand("generate")],
         tyro.conf.OmitSubcommandPrefixes,
         tyro.conf.arg(name=""),
     ],
 ) -> None:
-    """Benchmarks: ``sim`` (CPU or GPU, against ManiSkill's PickCube-v1) and ``gpu`` (physx_cuda batching)."""
+    """Benchmarks: ``sim`` (against ManiSkill's PickCube-v1), ``gpu`` (physx_cuda batching), ``generate``."""
     cmd.run()
 
 
@@ -150,7 +157,7 @@ def main() -> None:
 
     try:
         tyro.extras.subcommand_cli_from_dict(
-            dict(tasks=tasks, solve=solve, generate=generate, demo=demo, bench=bench), prog="manilong"
+            dict(tasks=tasks, solve=solve, generate=generate, dataset=dataset, demo=demo, bench=bench), prog="manilong"
         )
     except (UnknownTaskError, DemoError) as err:
         print(f"manilong: error: {err}", file=sys.stderr)

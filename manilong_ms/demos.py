@@ -1,6 +1,6 @@
 """Scripted demonstrations on disk, in ManiSkill's trajectory format plus what the method needs.
 
-One episode is one pair ``episode_<seed>.h5`` / ``episode_<seed>.json`` under ``<out>/<task id>/``, written
+One episode is one pair ``episode_<index>.h5`` / ``episode_<index>.json`` in a split folder, written
 by ManiSkill's ``RecordEpisode`` (actions, env states: replayable by ``python -m manilong_ms.replay``), with
 this package's additions inside the same h5 under ``traj_0/manilong``:
 
@@ -101,27 +101,29 @@ def make_demo_env(task_id: str, render_video: bool = False, **kwargs) -> gym.Env
     )
 
 
-def episode_name(seed: int) -> str:
-    return f"episode_{seed:06d}"
+def episode_name(index: int) -> str:
+    return f"episode_{index:06d}"
 
 
 def record_episode(
     env: gym.Env,
     out_dir: Path,
+    index: int,
     seed: int,
     point_clouds: bool = True,
     video: bool = False,
     planner: MotionPlanner | None = None,
 ) -> EpisodeRecord:
-    """Runs the scripted solver once with ``seed`` and, if it succeeds, writes the episode into ``out_dir``."""
+    """Runs the scripted solver once with ``seed`` and, if it succeeds, writes it as episode ``index``."""
     base = env.unwrapped
     out_dir = Path(out_dir)
-    tmp = out_dir / f".tmp_{episode_name(seed)}"
+    name = episode_name(index)
+    tmp = out_dir / f".tmp_{name}"
     shutil.rmtree(tmp, ignore_errors=True)
     rec = RecordEpisode(
         _KeepOpen(env),
         str(tmp),
-        trajectory_name=episode_name(seed),
+        trajectory_name=name,
         save_video=video,
         source_type="motionplanning",
         source_desc=f"manilong-ms scripted solver for {base.task_id}",
@@ -152,7 +154,7 @@ def record_episode(
     if not outcome.success:
         shutil.rmtree(tmp, ignore_errors=True)
         return record
-    h5_path = tmp / f"{episode_name(seed)}.h5"
+    h5_path = tmp / f"{name}.h5"
     with h5py.File(h5_path, "a") as f:
         grp = f["traj_0"].create_group("manilong")
         robot = grp.create_group("robot")
@@ -171,16 +173,16 @@ def record_episode(
             dec.attrs["id_map"] = json.dumps({str(i): list(v) for i, v in frames[0]["id_map"].items()})
     out_dir.mkdir(parents=True, exist_ok=True)
     for video_file in tmp.glob("*.mp4"):
-        video_file.replace(out_dir / f"{episode_name(seed)}.mp4")
+        video_file.replace(out_dir / f"{name}.mp4")
     (tmp / h5_path.name).replace(out_dir / h5_path.name)
-    (tmp / f"{episode_name(seed)}.json").replace(out_dir / f"{episode_name(seed)}.json")
+    (tmp / f"{name}.json").replace(out_dir / f"{name}.json")
     shutil.rmtree(tmp, ignore_errors=True)
     record.h5 = out_dir / h5_path.name
     return record
 
 
-def finished_seeds(out_dir: Path) -> set[int]:
-    """Seeds of the complete episodes in ``out_dir`` (those whose .json, written last, exists)."""
+def finished_episodes(out_dir: Path) -> set[int]:
+    """Indices of the complete episodes in ``out_dir`` (those whose .json, written last, exists)."""
     found = (EPISODE_FILE.fullmatch(p.name) for p in Path(out_dir).glob("episode_*.json"))
     return {int(m.group(1)) for m in found if m and (Path(out_dir) / f"{episode_name(int(m.group(1)))}.h5").exists()}
 

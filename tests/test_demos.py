@@ -17,8 +17,8 @@ TASK = "ManiLong-StackBlocks-v1"
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos")
-    generate(TASK, num_demos=1, out=out, seed=0)
-    return out / TASK
+    generate(TASK, num_demos=1, out=out)
+    return out / TASK / "train"
 
 
 @pytest.mark.slow
@@ -53,7 +53,7 @@ def test_generate_then_replay_round_trip(demo_dir):
 def test_rerun_skips_finished_episodes(demo_dir):
     h5 = demo_dir / "episode_000000.h5"
     before = h5.stat().st_mtime_ns
-    generate(TASK, num_demos=1, out=demo_dir.parent, seed=0)
+    generate(TASK, num_demos=1, out=demo_dir.parent.parent)
     assert h5.stat().st_mtime_ns == before
 
 

@@ -1,0 +1,117 @@
+import json
+
+import pytest
+
+from manilong_ms.datasets import (
+    ATTEMPT_STRIDE,
+    MAX_ATTEMPTS,
+    SPLIT_OFFSETS,
+    Job,
+    Plan,
+    check_dataset,
+    episode_seed,
+    generate,
+    slice_plan,
+)
+
+TASK = "ManiLong-OpenDrawer-v1"
+
+
+def test_split_seeds_are_disjoint_by_construction():
+    seeds = {
+        split: {episode_seed(split, k, a) for k in (0, 1, 999, ATTEMPT_STRIDE - 1) for a in range(MAX_ATTEMPTS)}
+        for split in SPLIT_OFFSETS
+    }
+    assert not seeds["train"] & seeds["oneshot"] and not seeds["train"] & seeds["eval"]
+    assert not seeds["oneshot"] & seeds["eval"]
+    assert episode_seed("train", 7) == 7
+    with pytest.raises(ValueError, match="unknown split"):
+        episode_seed("test", 0)
+    with pytest.raises(ValueError, match="out of range"):
+        episode_seed("train", ATTEMPT_STRIDE)
+
+
+def test_slice_plan_is_the_papers_protocol():
+    plan = slice_plan()
+    train = {j.task: j.num_episodes for j in plan.jobs if j.split == "train"}
+    oneshot = {j.task: j.num_episodes for j in plan.jobs if j.split == "oneshot"}
+    assert train == {"ManiLong-CloseJar-v1": 100, "ManiLong-MeatOffGrill-v1": 100, "ManiLong-OpenDrawer-v1": 100}
+    assert set(oneshot.values()) == {1} and "ManiLong-StackBlocks-v1" in oneshot and len(oneshot) == 4
+    assert set(plan.eval_episodes) == set(oneshot)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dataset")
+    plan = Plan([Job(TASK, "train", 2), Job(TASK, "oneshot", 1)], eval_episodes={TASK: 5})
+    manifest = generate(plan, out, workers=1)
+    return out, plan, manifest
+
+
+def test_manifest_records_seeds_sizes_checksums_and_splits(dataset):
+    out, _, manifest = dataset
+    info = manifest["tasks"][TASK]
+    assert [e["seed"] for e in info["splits"]["train"]["episodes"]] == [0, 1]
+    assert [e["seed"] for e in info["splits"]["oneshot"]["episodes"]] == [SPLIT_OFFSETS["oneshot"]]
+    assert info["splits"]["eval"]["seeds"] == [SPLIT_OFFSETS["eval"] + k for k in range(5)]
+    ep = info["splits"]["train"]["episodes"][0]
+    assert len(ep["files"]["h5"]["sha256"]) == 64 and ep["files"]["h5"]["bytes"] > 0
+    assert manifest["package_version"] and manifest["num_episodes"] == 3
+    assert check_dataset(out) == []
+
+
+def test_rerun_skips_episodes_and_keeps_the_manifest(dataset):
+    out, plan, manifest = dataset
+    h5 = out / manifest["tasks"][TASK]["splits"]["train"]["episodes"][0]["files"]["h5"]["path"]
+    before = h5.stat().st_mtime_ns
+    again = generate(plan, out, workers=1)
+    assert h5.stat().st_mtime_ns == before
+    assert again["tasks"] == manifest["tasks"] and again["created"] == manifest["created"]
+
+
+def test_check_catches_a_truncated_file_and_a_checksum_mismatch(dataset, tmp_path):
+    import shutil
+
+    out, _, manifest = dataset
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad)
+    eps = manifest["tasks"][TASK]["splits"]["train"]["episodes"]
+    truncated = bad / eps[0]["files"]["h5"]["path"]
+    truncated.write_bytes(truncated.read_bytes()[:1000])
+    flipped = bad / eps[1]["files"]["h5"]["path"]
+    data = bytearray(flipped.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    flipped.write_bytes(bytes(data))
+    problems = check_dataset(bad, replay_states=False)
+    assert any("truncated" in p and truncated.name in p for p in problems)
+    assert any("checksum" in p and flipped.name in p for p in problems)
+
+
+def test_check_catches_a_missing_episode_and_an_overlapping_split(dataset, tmp_path):
+    import shutil
+
+    out, _, _ = dataset
+    bad = tmp_path / "bad2"
+    shutil.copytree(out, bad)
+    manifest = json.loads((bad / "manifest.json").read_text())
+    splits = manifest["tasks"][TASK]["splits"]
+    (bad / splits["oneshot"]["episodes"][0]["files"]["json"]["path"]).unlink()
+    splits["eval"]["seeds"].append(splits["train"]["episodes"][0]["seed"])
+    (bad / "manifest.json").write_text(json.dumps(manifest))
+    problems = check_dataset(bad, replay_states=False)
+    assert any("missing" in p for p in problems)
+    assert any("both the train and the eval split" in p for p in problems)
+
+
+def test_check_detects_an_episode_whose_seed_does_not_reproduce_its_start(dataset, tmp_path):
+    import shutil
+
+    out, _, _ = dataset
+    bad = tmp_path / "bad3"
+    shutil.copytree(out, bad)
+    manifest = json.loads((bad / "manifest.json").read_text())
+    eps = manifest["tasks"][TASK]["splits"]["train"]["episodes"]
+    eps[0]["seed"], eps[1]["seed"] = eps[1]["seed"], eps[0]["seed"]
+    (bad / "manifest.json").write_text(json.dumps(manifest))
+    problems = check_dataset(bad, replay_states=True)
+    assert any("does not give the recorded initial state" in p for p in problems)
