@@ -17,3 +17,10 @@ def test_sim_bench_reports_ratios_to_pickcube_measured_in_the_same_run():
 def test_gpu_check_skips_cleanly_without_cuda(capsys):
     report = GpuBench(num_envs=4, steps=2).run()
     assert "skipped" in report and "CUDA" in capsys.readouterr().out
+
+
+def test_generate_bench_reports_demos_per_minute_with_and_without_point_clouds():
+    from manilong_ms.eval.bench import GenerateBench
+
+    (row,) = GenerateBench(tasks=["ManiLong-OpenDrawer-v1"], demos=1).run()["tasks"]
+    assert row["demos_per_minute_with_point_clouds"] > 0 and row["demos_per_minute_without_point_clouds"] > 0
