@@ -2,12 +2,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import manilong_ms.tasks  # noqa: F401
 from manilong_ms.observation import Observation
+from manilong_ms.tasks import TASKS
 from manilong_ms.tasks.base import PointCloudConfig
 
 
-@pytest.fixture(scope="module", params=["ManiLong-StackBlocks-v1", "ManiLong-OpenDrawer-v1"])
+@pytest.fixture(scope="module", params=sorted(TASKS))
 def env(request):
     e = gym.make(request.param, obs_mode="none", control_mode="pd_joint_pos")
     e.reset(seed=3)
@@ -36,7 +36,7 @@ def test_every_task_object_is_seen(env):
     pc = base.capture_point_cloud()
     seen = {pc.id_map[int(i)][0] for i in np.unique(pc.seg[0].numpy())}
     movable = {name for name, cls in pc.id_map.values() if cls not in ("robot", "table", "ground", "background")}
-    # every object of the task except at most one fully occluded part is visible to the 4-camera rig
+    # every object of the task is visible to the 4-camera rig, except at most one hidden one (a cube in a drawer)
     assert len(movable - seen) <= 1, f"not seen: {movable - seen}"
 
 
