@@ -6,6 +6,8 @@ this package's additions inside the same h5 under ``traj_0/manilong``:
 
 - ``robot/{qpos, qvel, tcp_pose, gripper_opening}``: per control step, T+1 rows (reset included);
   ``robot/gripper_command``: the gripper action of each of the T steps;
+- ``events`` (JSON attribute): the true gripper events ``{step, type: grasp|release, object}``, the state row
+  at which the fingers started or stopped holding an object (from contact forces, not from the commands);
 - ``decisions/<k>``: the point cloud at decision frame k (before each waypoint, and at the end): ``xyz``
   float16, ``rgb`` uint8, ``seg`` int16 instance ids, attributes ``label`` and ``step``; the id -> (name,
   class) map is the JSON attribute ``id_map`` of ``decisions``.
@@ -47,12 +49,18 @@ class _KeepOpen(gym.Wrapper):
 
 
 class _RobotStateLog(gym.Wrapper):
-    """Logs the robot state after reset and after every step."""
+    """Logs the robot state after reset and after every step, and the true gripper events: the steps at
+    which the fingers start or stop holding an object (contact queries only while the gripper moves)."""
+
+    WATCH_STEPS = 25  # steps after a gripper command change in which holding can start or stop
 
     def __init__(self, env):
         super().__init__(env)
         self.rows: dict[str, list[np.ndarray]] = {}
         self.commands: list[float] = []
+        self.events: list[dict] = []
+        self._held: set[str] = set()
+        self._watch = 0
 
     def _log(self):
         agent = self.env.unwrapped.agent
@@ -66,16 +74,30 @@ class _RobotStateLog(gym.Wrapper):
             self.rows.setdefault(k, []).append(v.cpu().numpy().astype(np.float32))
 
     def reset(self, **kwargs):
-        self.rows, self.commands = {}, []
+        self.rows, self.commands, self.events, self._held, self._watch = {}, [], [], set(), 0
         out = self.env.reset(**kwargs)
         self._log()
         return out
 
     def step(self, action):
         out = self.env.step(action)
-        self.commands.append(float(np.asarray(action).reshape(-1)[-1]))
+        command = float(np.asarray(action).reshape(-1)[-1])
+        if self.commands and command != self.commands[-1]:
+            self._watch = self.WATCH_STEPS
+        self.commands.append(command)
         self._log()
+        if self._watch:
+            self._watch -= 1
+            self._update_events()
         return out
+
+    def _update_events(self) -> None:
+        base = self.env.unwrapped
+        held = {name for name, obj in base.graspable_objects().items() if bool(base.agent.is_grasping(obj)[0])}
+        step = len(self.commands)  # index of the state row just logged
+        self.events += [dict(step=step, type="grasp", object=n) for n in sorted(held - self._held)]
+        self.events += [dict(step=step, type="release", object=n) for n in sorted(self._held - held)]
+        self._held = held
 
 
 @dataclass
@@ -161,6 +183,7 @@ def record_episode(
         for k, rows in log.rows.items():
             robot.create_dataset(k, data=np.stack(rows), **COMPRESSION)
         robot.create_dataset("gripper_command", data=np.asarray(log.commands, dtype=np.float32), **COMPRESSION)
+        grp.attrs["events"] = json.dumps(log.events)
         dec = grp.create_group("decisions")
         for k, fr in enumerate(frames):
             g = dec.create_group(str(k))
@@ -197,6 +220,7 @@ class Demo:
     robot: dict[str, np.ndarray]
     decisions: list[dict]
     id_map: dict[int, tuple[str, str]]
+    events: list[dict]
 
 
 def load_demo(h5_path: Path) -> Demo:
@@ -221,7 +245,12 @@ def load_demo(h5_path: Path) -> Demo:
                 frame.update({name: g[name][()] for name in ("xyz", "rgb", "seg") if name in g})
                 decisions.append(frame)
             actions = traj["actions"][()]
-    except (OSError, KeyError, ValueError) as err:
+            events = json.loads(ml.attrs["events"])
+    except KeyError as err:
+        raise DemoError(
+            f"demo file {h5_path} lacks the field {err.args[0]!r} (not written by manilong generate?)"
+        ) from err
+    except (OSError, ValueError) as err:
         raise DemoError(f"corrupt demo file {h5_path}: {err}") from err
     episode = meta["episodes"][0]
-    return Demo(meta["env_info"]["env_id"], int(episode["episode_seed"]), actions, robot, decisions, id_map)
+    return Demo(meta["env_info"]["env_id"], int(episode["episode_seed"]), actions, robot, decisions, id_map, events)

@@ -181,6 +181,18 @@ class ManiLongEnv(BaseEnv):
         # 3 mm lower than the real top: the robot's base link stands on the table and would always collide
         return [Box("table", TABLE_HALF_SIZE, sapien.Pose(p=np.add(TABLE_CENTER, [0, 0, -0.003])))]
 
+    def graspable_objects(self) -> dict[str, Actor | Link]:
+        """What the gripper can hold, by name: every dynamic actor and every moving link of the task's
+        articulations (used to record when the gripper really closes on or releases something)."""
+        out: dict[str, Actor | Link] = {}
+        for actor in self.scene.actors.values():
+            if actor.px_body_type == "dynamic":
+                out[actor.name.split(PART_SEPARATOR)[0]] = actor
+        for art in self.scene.articulations.values():
+            if art is not self.agent.robot:
+                out.update({link.name: link for link in art.links[1:]})
+        return out
+
     def task_state(self) -> dict[str, Any]:
         """What the scripted solver needs to know about env 0 (object poses, targets)."""
         raise NotImplementedError

@@ -43,8 +43,15 @@ def yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
     return torch.stack([torch.cos(yaw / 2), zeros, zeros, torch.sin(yaw / 2)], -1)
 
 
+def yaw_of(q) -> float:
+    """The rotation about +z (rad) of a wxyz quaternion, for objects standing upright."""
+    w, x, y, z = q
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
 def top_down_quat(yaw: float) -> list[float]:
-    """TCP quaternion (wxyz) pointing straight down with the fingers' closing axis at ``yaw`` about +z."""
+    """TCP quaternion (wxyz) pointing straight down, the TCP frame turned by ``yaw`` about +z: the fingers
+    close along that frame's y axis, (sin yaw, -cos yaw, 0) in the world."""
     c, s = math.cos(yaw / 2), math.sin(yaw / 2)
     # q_z(yaw) * q_x(pi) with q_x(pi) = (0, 1, 0, 0)
     return [0.0, c, s, 0.0]

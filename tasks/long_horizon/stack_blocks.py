@@ -14,7 +14,7 @@ from manilong_ms.assets.colors import COLOR_NAMES, COLORS
 from manilong_ms.assets.primitives import build_cube, build_pad, set_color
 from manilong_ms.tasks.base import ManiLongEnv, np_pose
 from manilong_ms.tasks.registry import register_solver, register_task
-from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps, yaw_quat
+from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps, yaw_of, yaw_quat
 
 CUBE_HALF = 0.025
 CUBE_MASS = 0.125
@@ -118,9 +118,7 @@ def _pose(raw: torch.Tensor) -> Pose:
 def grasp_yaw(cube_pose: sapien.Pose, avoid_xy) -> float:
     """Yaw of a top-down grasp across two opposite faces of a cube. Of the two face pairs it picks the one
     that keeps the hand's long side (the fingers' closing axis, about 20 cm) from sweeping toward ``avoid_xy``."""
-    w, x, y, z = cube_pose.q
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    yaw = (yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4
+    yaw = (yaw_of(cube_pose.q) + math.pi / 4) % (math.pi / 2) - math.pi / 4
     dx, dy = avoid_xy[0] - cube_pose.p[0], avoid_xy[1] - cube_pose.p[1]
 
     def sweep(a: float) -> float:  # |cos| between the closing axis (sin a, -cos a) and the direction to avoid
