@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import sapien
 import torch
 from mani_skill.envs.scene import ManiSkillScene
 from mani_skill.utils.structs.actor import Actor
 
 CUBE_FRICTION = 1.0
+UPRIGHT = [math.cos(math.pi / 4), 0.0, -math.sin(math.pi / 4), 0.0]  # turns a SAPIEN cylinder's x axis onto z
 PART_SEPARATOR = "#"  # per-env parts of a merged actor are named "<name>#<env index>"
 
 

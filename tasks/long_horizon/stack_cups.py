@@ -1,1 +1,166 @@
-"""Work in progress."""
+"""ManiLong-StackCups-v1: nest the two other cups in the cup of the asked colour (RLBench ``stack_cups``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert
+from mani_skill.utils.structs.pose import Pose
+
+from manilong_ms.agents.planner import Box
+from manilong_ms.assets.colors import COLOR_NAMES, COLORS
+from manilong_ms.assets.cups import (
+    CUP_HEIGHT,
+    CUP_SLATS,
+    CUP_TOP_RADIUS,
+    NEST_STEP,
+    build_cup,
+    cup_sample_points,
+    wall_radius,
+)
+from manilong_ms.assets.primitives import set_color
+from manilong_ms.tasks.base import ManiLongEnv, np_pose
+from manilong_ms.tasks.registry import register_solver, register_task
+from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps
+
+NUM_CUPS = 3
+SPAWN_LOW, SPAWN_HIGH = (-0.15, -0.25), (0.10, 0.25)
+CUP_MIN_DIST = 0.14
+SUCCESS_RADIUS = 0.02  # RLBench's cylinder sensor in cup 2: radius 2 cm, 10 cm tall, from 9 mm above its base
+SUCCESS_Z = (0.009, 0.109)
+GRASP_DEPTH = 0.015  # TCP below the rim: the finger pads (19 mm tall) close on the top of the wall
+ABOVE_RIM = 0.05  # RLBench waypoints 0 and 5: about 4 cm above the rim
+LIFT_CLEARANCE = 0.03  # a carried cup's base passes this far above the highest rim
+RELEASE_DROP = 0.015  # a cup is released this far above where it nests
+FINGER_REACH = 0.10  # the open outer finger's far face from the cup axis when pinching the rim
+
+
+@register_task("ManiLong-StackCups-v1", max_episode_steps=1200)
+class StackCupsEnv(ManiLongEnv):
+    """
+    **Task Description:**
+    Three tapered, thin-walled cups stand upright on the table. Pick up the two cups that do not have the
+    asked colour by their rims, one at a time, and nest them in the cup that does (6 physical interactions:
+    2 x pre-contact, grasp, post-contact).
+
+    **Randomizations:**
+    - variation v in 0..19: the base cup (cup 2) gets RLBench colour v, cups 1 and 3 random other colours;
+    - the three cups stand upright and unrotated (as in RLBench), uniformly in x in [-0.15, 0.10],
+      y in [-0.25, 0.25]: RLBench's 0.40 x 0.60 m boundary less a cup radius spans x in [-0.16, 0.15],
+      y in [-0.25, 0.25]; its far side is cut back to keep a cup lifted 30 cm within the xArm7's reach. They
+      stand at least 14 cm apart (RLBench: 5 cm and non-overlapping bounding boxes; 14 cm leaves room for the
+      open fingers beside a cup). RLBench's random base yaw is dropped: it only turns this layout of uniformly
+      placed, round cups.
+
+    **Success Conditions:**
+    - cups 1 and 3 both overlap the cylinder inside cup 2 (RLBench's proximity sensor: radius 2 cm, 10 cm tall,
+      from 9 mm above cup 2's base, along its axis), tested with points on each cup's bottom and outer wall
+      at most 1 cm apart, and
+    - no cup is grasped.
+    """
+
+    level = "LH-1"
+    num_interactions = 6
+    variation_names = COLOR_NAMES
+
+    def _load_task(self, options: dict):
+        self.cups = [build_cup(self.scene, f"cup_{k}") for k in (1, 2, 3)]
+        self.cup_points = torch.tensor(cup_sample_points(), dtype=torch.float32, device=self.device)
+
+    @property
+    def base_cup(self):
+        return self.cups[1]
+
+    @property
+    def stacked_cups(self):
+        return [self.cups[0], self.cups[2]]
+
+    def _initialize_task(self, env_idx: torch.Tensor, options: dict):
+        b = len(env_idx)
+        xy = sample_separated_xy(b, NUM_CUPS, SPAWN_LOW, SPAWN_HIGH, CUP_MIN_DIST)
+        upright = torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(b, -1)
+        for k, cup in enumerate(self.cups):
+            cup.set_pose(Pose.create_from_pq(torch.cat([xy[:, k], torch.zeros(b, 1)], -1), upright))
+            cup.set_linear_velocity(torch.zeros(b, 3))
+            cup.set_angular_velocity(torch.zeros(b, 3))
+        palette = torch.tensor([rgb for _, rgb in COLORS])
+        target = self.variation[env_idx]
+        set_color(self.base_cup, env_idx, palette[target])
+        for cup in self.stacked_cups:
+            set_color(cup, env_idx, palette[(target + torch.randint(1, len(COLORS), (b,))) % len(COLORS)])
+
+    def cups_in_base(self) -> torch.Tensor:
+        """Whether cups 1 and 3 overlap the success cylinder in cup 2, (num_envs, 2)."""
+        base = self.base_cup.pose
+        inside = []
+        for cup in self.stacked_cups:
+            world = quaternion_apply(cup.pose.q[:, None], self.cup_points[None]) + cup.pose.p[:, None]
+            local = quaternion_apply(quaternion_invert(base.q)[:, None], world - base.p[:, None])
+            radial = torch.linalg.norm(local[..., :2], dim=-1) <= SUCCESS_RADIUS
+            inside.append((radial & (local[..., 2] >= SUCCESS_Z[0]) & (local[..., 2] <= SUCCESS_Z[1])).any(-1))
+        return torch.stack(inside, -1)
+
+    def evaluate(self):
+        nested = self.cups_in_base()
+        both = nested.all(-1)
+        grasped = torch.zeros_like(both)
+        if bool(both.any()):  # contact queries are costly: only when they can matter
+            grasped = torch.stack([self.agent.is_grasping(c) for c in self.cups], -1).any(-1)
+        return dict(success=both & ~grasped, num_nested=nested.sum(-1))
+
+    def planning_obstacles(self) -> list[Box]:
+        half = (CUP_TOP_RADIUS, CUP_TOP_RADIUS, CUP_HEIGHT / 2)
+        boxes = [Box(c.name, half, np_pose(c) * sapien.Pose(p=[0, 0, CUP_HEIGHT / 2])) for c in self.cups]
+        return super().planning_obstacles() + boxes
+
+    def task_state(self) -> dict:
+        return dict(cups=[np_pose(c) for c in self.cups])
+
+
+def rim_grasp_direction(
+    cup_xy: np.ndarray, place_xy: np.ndarray, beside_cup: list[np.ndarray], beside_place: list[np.ndarray]
+) -> np.ndarray:
+    """The unit direction from a cup's axis to the point of its rim to pinch. The hand keeps its yaw from the
+    grasp to the release over ``place_xy``; of the directions through the middles of the slats (the pads close on
+    a flat face) this takes the one that keeps the open outer finger farthest from the axes of the cups standing
+    beside the cup (``beside_cup``) and beside the place."""
+    best, best_clearance = None, -math.inf
+    for a in np.arange(CUP_SLATS) * (2 * math.pi / CUP_SLATS):
+        u = np.array([math.cos(a), math.sin(a)])
+        gaps = [np.linalg.norm(cup_xy + FINGER_REACH * u - o) for o in beside_cup]
+        gaps += [np.linalg.norm(place_xy + FINGER_REACH * u - o) for o in beside_place]
+        if min(gaps, default=0.0) > best_clearance:
+            best, best_clearance = u, min(gaps, default=0.0)
+    return best
+
+
+@register_solver("ManiLong-StackCups-v1")
+def solve_stack_cups(env: StackCupsEnv, ex) -> None:
+    """RLBench's five waypoints per cup, cup 1 then cup 3: above the rim, pinch the rim top-down (one finger
+    inside the wall, one outside), lift high, above cup 2, lower and release; then retreat upwards."""
+    for level, k in enumerate((0, 2), start=1):
+        cups = env.task_state()["cups"]
+        cup, base = cups[k], cups[1]
+        waiting = [cups[i].p[:2] for i in (0, 2)[level:]]  # cups still on the table besides the carried one
+        u = rim_grasp_direction(cup.p[:2], base.p[:2], [base.p[:2], *waiting], waiting)
+        yaw = math.atan2(u[1], u[0]) + math.pi / 2  # fingers close along u
+        grasp = np.array(
+            [*(cup.p[:2] + wall_radius(CUP_HEIGHT - GRASP_DEPTH) * u), cup.p[2] + CUP_HEIGHT - GRASP_DEPTH]
+        )
+        # carry the cup with its base above the highest rim so far
+        transit_z = base.p[2] + CUP_HEIGHT + NEST_STEP * (level - 1) + LIFT_CLEARANCE + CUP_HEIGHT - GRASP_DEPTH
+        name = env.cups[k].name
+        ex.move(top_down_grasps([*grasp[:2], grasp[2] + GRASP_DEPTH + ABOVE_RIM], yaw), label=f"above_cup_{k + 1}")
+        ex.move(top_down_grasps(grasp, yaw), linear=True, collision=False, label=f"grasp_{k + 1}")
+        ex.close_gripper(label=f"close_{k + 1}")
+        ex.move(top_down_grasps([*grasp[:2], transit_z], yaw), linear=True, collision=False, label=f"lift_{k + 1}")
+        # put the carried cup's base, not the TCP, over cup 2's axis
+        in_hand = env.task_state()["cups"][k].p - env.agent.tcp.pose.p[0].cpu().numpy()
+        target = np.array([*base.p[:2], base.p[2] + NEST_STEP * level + RELEASE_DROP]) - in_hand
+        ex.move(top_down_grasps([*target[:2], transit_z], yaw), ignore=(name,), label=f"above_cup_2_{level}")
+        ex.move(top_down_grasps(target, yaw), linear=True, collision=False, label=f"lower_{k + 1}")
+        ex.open_gripper(label=f"release_{k + 1}")
+        ex.move(top_down_grasps([*target[:2], transit_z], yaw), linear=True, collision=False, label=f"retreat_{k + 1}")

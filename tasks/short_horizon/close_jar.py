@@ -1,1 +1,150 @@
-"""Work in progress."""
+"""ManiLong-CloseJar-v1: put the lid on the jar of the asked colour (RLBench ``close_jar``)."""
+
+from __future__ import annotations
+
+import math
+
+import sapien
+import torch
+from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert
+from mani_skill.utils.structs.pose import Pose
+
+from manilong_ms.agents.planner import Box
+from manilong_ms.assets.colors import COLOR_NAMES, COLORS
+from manilong_ms.assets.jar import (
+    JAR_HEIGHT,
+    JAR_RADIUS,
+    LID_HALF_HEIGHT,
+    LID_RADIUS,
+    build_jar,
+    build_lid,
+    lid_sample_points,
+)
+from manilong_ms.assets.primitives import set_color
+from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, np_pose
+from manilong_ms.tasks.registry import register_solver, register_task
+from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps, yaw_quat
+
+NUM_JARS = 2
+JAR_SPAWN_LOW, JAR_SPAWN_HIGH = (-0.121, -0.230), (0.121, 0.052)  # RLBench's spawn boundary, less a jar radius
+JAR_MIN_DIST = 0.12
+LID_XY = (0.043, 0.277)  # RLBench's fixed lid position
+LID_XY_RANGE = 0.02  # half width of the uniform jitter around it
+SUCCESS_HALF = (0.025, 0.025)  # RLBench's proximity sensor: 5 x 5 cm, 2 cm tall, from 5 mm below the rim
+SUCCESS_Z = (JAR_HEIGHT - 0.005, JAR_HEIGHT + 0.015)
+GRASP_DZ = 0.003  # TCP above the lid centre: fingertips reach 9.5 mm below the TCP, the table is 10 mm below it
+TRANSIT_Z = 0.177  # RLBench waypoints 0, 2 and 3
+PLACE_CLEARANCE = 0.003  # the lid is released this far above the jar's neck
+
+
+@register_task("ManiLong-CloseJar-v1", max_episode_steps=500)
+class CloseJarEnv(ManiLongEnv):
+    """
+    **Task Description:**
+    Two jars of different colours stand on the table and a lid lies beside them. Pick up the lid and put it on
+    the jar of the asked colour (3 physical interactions: pre-grasp, grasp, place; RLBench's 90 degree twist on
+    the jar is kept in the demonstrations but not needed).
+
+    **Randomizations:**
+    - variation v in 0..19: the target jar is jar v % 2, coloured with RLBench colour v; the other jar gets a
+      random other colour;
+    - both jars are placed uniformly with their centres in x in [-0.121, 0.121], y in [-0.230, 0.052] (RLBench's
+      0.333 x 0.373 m spawn boundary centred at (0, -0.089), less a jar radius so that the jar stays inside it),
+      at least 12 cm apart (RLBench: 1 cm and non-overlapping bounding boxes; 12 cm keeps the fingers clear of
+      the other jar), with uniform yaw. RLBench's random base yaw (+-0.6 pi about the workspace centre) is
+      dropped: it would carry the lid out of the xArm7's reach;
+    - the lid lies upright at RLBench's fixed position (0.043, 0.277), jittered uniformly by +-2 cm in x and y.
+
+    **Success Conditions:**
+    - the lid overlaps the target jar's 5 x 5 x 2 cm volume (RLBench's proximity sensor: centred on the jar's
+      axis, from 5 mm below its rim to 15 mm above, turned with the jar), tested with points filling the lid
+      at most 1 cm apart, and
+    - the lid is not grasped.
+    """
+
+    level = "SH"
+    num_interactions = 3
+    variation_names = COLOR_NAMES
+
+    def _load_task(self, options: dict):
+        self.jars = [build_jar(self.scene, f"jar_{k}") for k in range(NUM_JARS)]
+        self.lid = build_lid(self.scene, "jar_lid")
+        self.lid_points = torch.tensor(lid_sample_points(), dtype=torch.float32, device=self.device)
+
+    def _initialize_task(self, env_idx: torch.Tensor, options: dict):
+        b = len(env_idx)
+        xy = sample_separated_xy(b, NUM_JARS, JAR_SPAWN_LOW, JAR_SPAWN_HIGH, JAR_MIN_DIST)
+        yaw = torch.rand(b, NUM_JARS) * (2 * math.pi)
+        for k, jar in enumerate(self.jars):
+            jar.set_pose(Pose.create_from_pq(torch.cat([xy[:, k], torch.zeros(b, 1)], -1), yaw_quat(yaw[:, k])))
+        lid_xy = torch.tensor(LID_XY) + (2 * torch.rand(b, 2) - 1) * LID_XY_RANGE
+        lid_p = torch.cat([lid_xy, torch.full((b, 1), LID_HALF_HEIGHT)], -1)
+        self.lid.set_pose(Pose.create_from_pq(lid_p, torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(b, -1)))
+        self.lid.set_linear_velocity(torch.zeros(b, 3))
+        self.lid.set_angular_velocity(torch.zeros(b, 3))
+        palette = torch.tensor([rgb for _, rgb in COLORS])
+        target = self.variation[env_idx]
+        other = (target + torch.randint(1, len(COLORS), (b,))) % len(COLORS)
+        is_target = torch.stack([target % NUM_JARS == k for k in range(NUM_JARS)], -1)
+        for k, jar in enumerate(self.jars):
+            set_color(jar, env_idx, palette[torch.where(is_target[:, k], target, other)])
+
+    def target_jar_pose(self) -> Pose:
+        """The pose of every env's target jar."""
+        first = (self.variation % NUM_JARS == 0)[:, None]
+        raw = torch.where(first, self.jars[0].pose.raw_pose, self.jars[1].pose.raw_pose)
+        return Pose.create(raw)
+
+    def lid_on_target(self) -> torch.Tensor:
+        """Whether any of the lid's sample points lies in the target jar's success volume, (num_envs,)."""
+        jar = self.target_jar_pose()
+        lid_p, lid_q = self.lid.pose.p[:, None], self.lid.pose.q[:, None]
+        world = quaternion_apply(lid_q, self.lid_points[None]) + lid_p
+        local = quaternion_apply(quaternion_invert(jar.q)[:, None], world - jar.p[:, None])
+        half = torch.tensor(SUCCESS_HALF, device=local.device)
+        inside = (
+            (local[..., :2].abs() <= half).all(-1) & (local[..., 2] >= SUCCESS_Z[0]) & (local[..., 2] <= SUCCESS_Z[1])
+        )
+        return inside.any(-1)
+
+    def evaluate(self):
+        on_jar = self.lid_on_target()
+        grasped = torch.zeros_like(on_jar)
+        if bool(on_jar.any()):  # contact queries are costly: only when they can matter
+            grasped = self.agent.is_grasping(self.lid)
+        return dict(success=on_jar & ~grasped, lid_on_jar=on_jar)
+
+    def planning_obstacles(self) -> list[Box]:
+        jar_half = (JAR_RADIUS, JAR_RADIUS, JAR_HEIGHT / 2)
+        boxes = [Box(jar.name, jar_half, np_pose(jar) * sapien.Pose(p=[0, 0, JAR_HEIGHT / 2])) for jar in self.jars]
+        boxes.append(Box(self.lid.name, (LID_RADIUS, LID_RADIUS, LID_HALF_HEIGHT), np_pose(self.lid)))
+        return super().planning_obstacles() + boxes
+
+    def task_state(self) -> dict:
+        k = int(self.variation[0]) % NUM_JARS
+        return dict(target_jar=np_pose(self.jars[k]), lid=np_pose(self.lid))
+
+
+@register_solver("ManiLong-CloseJar-v1")
+def solve_close_jar(env: CloseJarEnv, ex) -> None:
+    """RLBench's six waypoints: above the lid, grasp it across its diameter (top-down), lift, above the target
+    jar, lower onto the neck, twist by 90 degrees and release; then retreat upwards."""
+    state = env.task_state()
+    lid, jar = state["lid"], state["target_jar"]
+    # fingers closing along the line from the robot base: the hand's long side points at the base
+    dx, dy = lid.p[:2] - ROBOT_BASE.p[:2]
+    yaw = math.atan2(dy, dx) + math.pi / 2
+    grasp = [*lid.p[:2], lid.p[2] + GRASP_DZ]
+    ex.move(top_down_grasps([*lid.p[:2], TRANSIT_Z], yaw), label="above_lid")
+    ex.move(top_down_grasps(grasp, yaw), linear=True, collision=False, label="grasp_lid")
+    ex.close_gripper(label="close")
+    ex.move(top_down_grasps([*lid.p[:2], TRANSIT_Z], yaw), linear=True, collision=False, label="lift")
+    # place the lid, not the TCP, on the jar: correct for where the lid sits between the fingers
+    in_hand = env.task_state()["lid"].p - env.agent.tcp.pose.p[0].cpu().numpy()
+    target = jar.p + [0.0, 0.0, JAR_HEIGHT + LID_HALF_HEIGHT + PLACE_CLEARANCE] - in_hand
+    ex.move(top_down_grasps([*target[:2], TRANSIT_Z], yaw), ignore=(env.lid.name,), label="above_jar")
+    ex.move(top_down_grasps(target, yaw), linear=True, collision=False, label="lower")
+    twisted = yaw + math.pi / 2
+    ex.move(top_down_grasps(target, twisted), linear=True, collision=False, label="twist")
+    ex.open_gripper(label="release")
+    ex.move(top_down_grasps([*target[:2], TRANSIT_Z], twisted), linear=True, collision=False, label="retreat")

@@ -1,0 +1,119 @@
+import gymnasium as gym
+import pytest
+import sapien
+import torch
+from mani_skill.utils.structs.pose import Pose
+
+import manilong_ms.tasks  # noqa: F401
+from manilong_ms.assets.colors import COLORS
+from manilong_ms.assets.jar import JAR_HEIGHT, LID_HALF_HEIGHT
+from manilong_ms.tasks.short_horizon.close_jar import JAR_MIN_DIST, JAR_SPAWN_HIGH, JAR_SPAWN_LOW
+from manilong_ms.tasks.solver import run_solver
+
+TASK = "ManiLong-CloseJar-v1"
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(TASK, obs_mode="none", control_mode="pd_joint_pos")
+    yield e
+    e.close()
+
+
+def _put_lid(env, jar, dx=0.0, dz=0.0):
+    """Puts the lid on ``jar``'s neck, ``dx`` along world x and ``dz`` higher."""
+    p = jar.pose.p[0].clone()
+    p[0] += dx
+    p[2] = JAR_HEIGHT + LID_HALF_HEIGHT + dz
+    env.unwrapped.lid.set_pose(Pose.create_from_pq(p[None], torch.tensor([[1.0, 0.0, 0.0, 0.0]])))
+
+
+def _color(actor) -> list[float]:
+    render = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
+    return list(render.render_shapes[0].material.base_color[:3])
+
+
+def test_success_is_false_at_reset_and_jars_stay_in_their_region(env):
+    variations = set()
+    for seed in range(20):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        assert not u.evaluate()["success"].any(), f"success at reset for seed {seed}"
+        xy = torch.stack([jar.pose.p[0, :2] for jar in u.jars])
+        assert (xy >= torch.tensor(JAR_SPAWN_LOW) - 1e-6).all() and (xy <= torch.tensor(JAR_SPAWN_HIGH) + 1e-6).all()
+        assert torch.linalg.norm(xy[0] - xy[1]) >= JAR_MIN_DIST - 1e-6
+        variations.add(int(u.variation[0]))
+    assert len(variations) > 5, "colour variations should be sampled"
+    assert {v % 2 for v in variations} == {0, 1}, "both jars should be targets"
+
+
+def test_zero_actions_never_succeed(env):
+    env.reset(seed=0)
+    hold = env.unwrapped.agent.robot.get_qpos()[0, :8].clone()
+    hold[7] = 1.0
+    for _ in range(50):
+        _, _, _, _, info = env.step(hold)
+        assert not info["success"].any()
+
+
+def test_same_seed_same_initial_poses_and_different_seeds_differ(env):
+    def poses(seed):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        return torch.cat([j.pose.raw_pose for j in u.jars] + [u.lid.pose.raw_pose]), int(u.variation[0])
+
+    a, va = poses(7)
+    b, vb = poses(7)
+    c, _ = poses(8)
+    assert torch.equal(a, b) and va == vb
+    assert not torch.allclose(a, c)
+
+
+def test_variation_colours_the_target_jar(env):
+    u = env.unwrapped
+    for variation in (4, 7):
+        env.reset(seed=0, options=dict(variation=variation))
+        target, other = u.jars[variation % 2], u.jars[1 - variation % 2]
+        assert _color(target) == pytest.approx(COLORS[variation][1])
+        assert _color(other) != pytest.approx(COLORS[variation][1]), "the other jar must have another colour"
+    with pytest.raises(ValueError, match="out of range"):
+        env.reset(seed=0, options=dict(variation=20))
+
+
+def test_success_detects_the_lid_on_the_target_jar(env):
+    u = env.unwrapped
+    for variation in (2, 3):
+        env.reset(seed=1, options=dict(variation=variation))
+        target, other = u.jars[variation % 2], u.jars[1 - variation % 2]
+        _put_lid(env, target)
+        assert u.evaluate()["success"].all(), "the lid on the target jar's neck must succeed"
+        hold = torch.cat([u.agent.robot.get_qpos()[0, :7], torch.ones(1)])
+        for _ in range(10):
+            _, _, _, _, info = env.step(hold)
+        assert info["success"].all(), "a lid on the jar must stay there"
+        _put_lid(env, target, dz=0.05)
+        assert not u.evaluate()["success"].any(), "a lid 5 cm above the rim must not succeed"
+        _put_lid(env, target, dx=0.07)
+        assert not u.evaluate()["success"].any(), "a lid 7 cm to the side (off the 5 x 5 cm volume) must not succeed"
+        _put_lid(env, other)
+        assert not u.evaluate()["success"].any(), "the other jar does not count"
+
+
+def test_a_held_lid_on_the_jar_does_not_count(env):
+    u = env.unwrapped
+    at_release = {}
+
+    def record(label):
+        if label == "release":
+            at_release.update({k: bool(v[0]) for k, v in u.evaluate().items()})
+
+    outcome = run_solver(env, 0, on_decision=record)
+    assert at_release == dict(success=False, lid_on_jar=True), "the lid is on the jar but still grasped"
+    assert outcome.success, "released, it must count"
+
+
+@pytest.mark.slow
+def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
+    outcomes = [run_solver(env, seed) for seed in range(100, 120)]
+    solved = sum(o.success for o in outcomes)
+    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]

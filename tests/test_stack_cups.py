@@ -1,0 +1,119 @@
+import gymnasium as gym
+import pytest
+import sapien
+import torch
+from mani_skill.utils.structs.pose import Pose
+
+import manilong_ms.tasks  # noqa: F401
+from manilong_ms.assets.colors import COLORS
+from manilong_ms.assets.cups import NEST_STEP
+from manilong_ms.tasks.long_horizon.stack_cups import CUP_MIN_DIST, SPAWN_HIGH, SPAWN_LOW
+from manilong_ms.tasks.solver import run_solver
+
+TASK = "ManiLong-StackCups-v1"
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(TASK, obs_mode="none", control_mode="pd_joint_pos")
+    yield e
+    e.close()
+
+
+def _nest(env, cups, into, dx=0.0, dz=0.0):
+    """Stands ``cups`` nested one in the next in cup ``into``, each ``dx`` further along world x and ``dz`` higher."""
+    base = into.pose.p[0]
+    for k, cup in enumerate(cups, start=1):
+        p = base + torch.tensor([dx * k, 0.0, (NEST_STEP + dz) * k])
+        cup.set_pose(Pose.create_from_pq(p[None], torch.tensor([[1.0, 0.0, 0.0, 0.0]])))
+
+
+def _hold(env, steps):
+    u = env.unwrapped
+    hold = torch.cat([u.agent.robot.get_qpos()[0, :7], torch.ones(1)])
+    for _ in range(steps):
+        _, _, _, _, info = env.step(hold)
+    return info
+
+
+def _color(actor) -> list[float]:
+    render = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
+    return list(render.render_shapes[0].material.base_color[:3])
+
+
+def test_success_is_false_at_reset_and_cups_stay_in_their_region(env):
+    variations = set()
+    for seed in range(20):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        assert not u.evaluate()["success"].any(), f"success at reset for seed {seed}"
+        xy = torch.stack([c.pose.p[0, :2] for c in u.cups])
+        assert (xy >= torch.tensor(SPAWN_LOW) - 1e-6).all() and (xy <= torch.tensor(SPAWN_HIGH) + 1e-6).all()
+        assert torch.pdist(xy).min() >= CUP_MIN_DIST - 1e-6
+        assert all(torch.allclose(c.pose.q[0], torch.tensor([1.0, 0.0, 0.0, 0.0])) for c in u.cups), "no rotation"
+        variations.add(int(u.variation[0]))
+    assert len(variations) > 5, "colour variations should be sampled"
+
+
+def test_zero_actions_never_succeed_and_the_cups_stand_still(env):
+    env.reset(seed=0)
+    u = env.unwrapped
+    start = torch.stack([c.pose.p[0] for c in u.cups])
+    for _ in range(50):
+        assert not _hold(env, 1)["success"].any()
+    assert (torch.stack([c.pose.p[0] for c in u.cups]) - start).abs().max() < 1e-3, "cups must stand stably"
+
+
+def test_same_seed_same_initial_poses_and_different_seeds_differ(env):
+    def poses(seed):
+        env.reset(seed=seed)
+        return torch.cat([c.pose.raw_pose for c in env.unwrapped.cups]), int(env.unwrapped.variation[0])
+
+    a, va = poses(7)
+    b, vb = poses(7)
+    c, _ = poses(8)
+    assert torch.equal(a, b) and va == vb
+    assert not torch.allclose(a, c)
+
+
+def test_variation_colours_the_base_cup(env):
+    u = env.unwrapped
+    env.reset(seed=0, options=dict(variation=6))
+    assert _color(u.base_cup) == pytest.approx(COLORS[6][1])
+    assert all(_color(c) != pytest.approx(COLORS[6][1]) for c in u.stacked_cups), "the other cups differ"
+    with pytest.raises(ValueError, match="out of range"):
+        env.reset(seed=0, options=dict(variation=20))
+
+
+def test_nested_cups_succeed_and_stay_nested(env):
+    u = env.unwrapped
+    env.reset(seed=1)
+    _nest(env, u.stacked_cups, u.base_cup)
+    assert u.evaluate()["success"].all(), "cups 1 and 3 nested in cup 2 must succeed"
+    info = _hold(env, 20)
+    assert info["success"].all(), "the nested stack must stay"
+    heights = torch.stack([c.pose.p[0, 2] for c in u.stacked_cups]) - u.base_cup.pose.p[0, 2]
+    torch.testing.assert_close(heights, torch.tensor([NEST_STEP, 2 * NEST_STEP]), atol=2e-3, rtol=0)
+
+
+def test_success_needs_both_cups_in_the_base_cup(env):
+    u = env.unwrapped
+    env.reset(seed=2)
+    _nest(env, u.stacked_cups[:1], u.base_cup)
+    assert not u.evaluate()["success"].any(), "one nested cup is not enough"
+    env.reset(seed=2)
+    # a base 6 cm across clears the 2 cm cylinder when more than 5 cm off its axis
+    _nest(env, u.stacked_cups, u.base_cup, dx=0.055)
+    assert not u.evaluate()["success"].any(), "cups 5.5 cm off the base cup's axis must not succeed"
+    _nest(env, u.stacked_cups, u.base_cup, dz=0.10)
+    assert not u.evaluate()["success"].any(), "cups hanging 10 cm above their nests must not succeed"
+    env.reset(seed=2)
+    _nest(env, [u.base_cup, u.cups[2]], u.cups[0])
+    assert not u.evaluate()["success"].any(), "nesting in the wrong cup does not count"
+
+
+@pytest.mark.slow
+def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
+    outcomes = [run_solver(env, seed) for seed in range(100, 120)]
+    solved = sum(o.success for o in outcomes)
+    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]
