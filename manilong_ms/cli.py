@@ -8,6 +8,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Literal
 
+import numpy as np
 import tyro
 from tqdm import tqdm
 
@@ -99,6 +100,78 @@ def generate(
     )
 
 
+def decompose(
+    demo: list[Path],
+    method: Literal["rules", "vlm"] = "rules",
+    json_out: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    tolerance: int = 2,
+    plot: Path | None = None,
+    vlm_fallback: bool = False,
+) -> None:
+    """Split demonstrations into pre-contact / grasping / post-contact phases and score the interaction
+    boundaries against the true gripper events recorded during generation. DEMO: episode .h5 files or folders
+    of them. PLOT: a timeline PNG of the first demo. The VLM is configured by MANILONG_VLM_BASE_URL,
+    MANILONG_VLM_MODEL and OPENAI_API_KEY; with --vlm-fallback a failed VLM answer falls back to the rules."""
+    from manilong_ms.decompose import boundary_scores, decompose_rules
+    from manilong_ms.demos import DemoError, load_demo
+    from manilong_ms.visualize import plot_timeline
+    from manilong_ms.vlm import VLMConfig, decompose_vlm
+
+    files = [f for d in demo for f in (sorted(d.rglob("episode_??????.h5")) if d.is_dir() else [d])]
+    if not files:
+        raise DemoError(f"no demonstration files in {', '.join(map(str, demo))}")
+    records, hits, n_pred, n_true = [], 0, 0, 0
+    for f in files:
+        d = load_demo(f)
+        signals = (d.robot["gripper_command"], d.robot["gripper_opening"][:, 0], d.robot["qvel"][:, :7])
+        result = (
+            decompose_rules(*signals)
+            if method == "rules"
+            else decompose_vlm(*signals, VLMConfig(fallback=vlm_fallback))
+        )
+        scores = boundary_scores(result.events, d.events, tolerance)
+        hits, n_pred, n_true = hits + scores["matched"], n_pred + scores["predicted"], n_true + scores["true"]
+        records.append(
+            dict(
+                demo=str(f),
+                task=d.task_id,
+                num_phases=len(result.phases),
+                cycles=sum(p.stage == "post-contact" for p in result.phases),
+                scores=scores,
+                true_events=d.events,
+                **result.as_dict(),
+            )
+        )
+        if plot is not None and len(records) == 1:
+            plot_timeline(
+                signals[1],
+                np.linalg.norm(signals[2], axis=-1),
+                result.phases,
+                d.events,
+                plot,
+                title=f"{f.name} ({d.task_id}, {result.method}): P {scores['precision']:.2f} "
+                f"R {scores['recall']:.2f} at {tolerance} frames",
+            )
+    total = dict(
+        demos=len(files),
+        tolerance=tolerance,
+        precision=hits / n_pred if n_pred else 1.0,
+        recall=hits / n_true if n_true else 1.0,
+    )
+    if json_out:
+        print(json.dumps(dict(method=method, aggregate=total, demos=records)))
+        return
+    for r in records:
+        print(
+            f"{r['demo']}: {r['num_phases']} phases ({r['cycles']} cycles), "
+            f"precision {r['scores']['precision']:.2f} recall {r['scores']['recall']:.2f}  [{r['method']}]"
+        )
+    print(
+        f"all {total['demos']} demos: precision {total['precision']:.3f} recall {total['recall']:.3f} "
+        f"at a {tolerance}-frame tolerance"
+    )
+
+
 def demo(out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1") -> None:
     """The quick-start job: one demonstration, its video and a picture of its first fused point cloud."""
     from manilong_ms.demos import episode_name, load_demo
@@ -151,14 +224,30 @@ def bench(
     cmd.run()
 
 
+COMMANDS = dict(
+    tasks=tasks, solve=solve, generate=generate, dataset=dataset, decompose=decompose, demo=demo, bench=bench
+)
+
+
 def main() -> None:
+    from manilong_ms.decompose import PhaseError
     from manilong_ms.demos import DemoError
     from manilong_ms.tasks.registry import UnknownTaskError
+    from manilong_ms.vlm import VLMError
 
     try:
         tyro.extras.subcommand_cli_from_dict(
-            dict(tasks=tasks, solve=solve, generate=generate, dataset=dataset, demo=demo, bench=bench), prog="manilong"
+            dict(
+                tasks=tasks,
+                solve=solve,
+                generate=generate,
+                dataset=dataset,
+                decompose=decompose,
+                demo=demo,
+                bench=bench,
+            ),
+            prog="manilong",
         )
-    except (UnknownTaskError, DemoError) as err:
+    except (UnknownTaskError, DemoError, VLMError, PhaseError) as err:
         print(f"manilong: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -247,9 +247,9 @@ def load_demo(h5_path: Path) -> Demo:
             actions = traj["actions"][()]
             events = json.loads(ml.attrs["events"])
     except KeyError as err:
-        raise DemoError(
-            f"demo file {h5_path} lacks the field {err.args[0]!r} (not written by manilong generate?)"
-        ) from err
+        found = re.search(r"object '([^']+)'", str(err.args[0]))  # h5py wraps the missing name in a message
+        field = found.group(1) if found else err.args[0]
+        raise DemoError(f"demo file {h5_path} lacks the field {field!r} (not written by manilong generate?)") from err
     except (OSError, ValueError) as err:
         raise DemoError(f"corrupt demo file {h5_path}: {err}") from err
     episode = meta["episodes"][0]

@@ -39,3 +39,34 @@ def plot_point_cloud(
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+STAGE_COLORS = {"pre-contact": "#9ecae1", "grasping": "#fdae6b", "post-contact": "#a1d99b"}
+
+
+def plot_timeline(
+    opening: np.ndarray, speed: np.ndarray, phases: list, true_events: list[dict], path: Path, title: str = ""
+) -> Path:
+    """Gripper opening and joint-velocity norm over the frames, the phases as bands, the true events as lines."""
+    fig, ax = plt.subplots(figsize=(12, 3.6))
+    for p in phases:
+        ax.axvspan(p.start - 0.5, p.end + 0.5, color=STAGE_COLORS[p.stage], alpha=0.6, lw=0)
+    ax.plot(opening, color="black", lw=1.2, label="gripper opening (m)")
+    ax.set_ylabel("gripper opening (m)")
+    ax.set_xlabel("frame")
+    ax2 = ax.twinx()
+    ax2.plot(speed, color="tab:purple", lw=0.8, label="|joint velocity| (rad/s)")
+    ax2.set_ylabel("|joint velocity| (rad/s)")
+    for ev in true_events:
+        ax.axvline(ev["step"], color="tab:red" if ev["type"] == "grasp" else "tab:blue", ls="--", lw=1)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c, alpha=0.6) for c in STAGE_COLORS.values()]
+    handles += [plt.Line2D([], [], color="tab:red", ls="--"), plt.Line2D([], [], color="tab:blue", ls="--")]
+    labels = [*STAGE_COLORS, "true grasp", "true release"]
+    ax.legend(handles, labels, loc="upper center", ncol=5, fontsize=8, bbox_to_anchor=(0.5, 1.18))
+    ax.set_xlim(0, len(opening) - 1)
+    ax.set_title(title, fontsize=9, loc="left")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

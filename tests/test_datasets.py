@@ -115,3 +115,18 @@ def test_check_detects_an_episode_whose_seed_does_not_reproduce_its_start(datase
     (bad / "manifest.json").write_text(json.dumps(manifest))
     problems = check_dataset(bad, replay_states=True)
     assert any("does not give the recorded initial state" in p for p in problems)
+
+
+def test_rules_decompose_real_open_drawer_demos_into_one_cycle(dataset):
+    from manilong_ms.decompose import boundary_scores, decompose_rules
+    from manilong_ms.demos import load_demo
+
+    out, _, manifest = dataset
+    for ep in manifest["tasks"][TASK]["splits"]["train"]["episodes"]:
+        d = load_demo(out / ep["files"]["h5"]["path"])
+        result = decompose_rules(d.robot["gripper_command"], d.robot["gripper_opening"][:, 0], d.robot["qvel"][:, :7])
+        assert [p.stage for p in result.phases] == ["pre-contact", "grasping", "post-contact"]
+        assert [e["type"] for e in d.events] == ["grasp", "release"]
+        assert all(e["object"].startswith("drawer_") for e in d.events), "the handle belongs to a drawer link"
+        scores = boundary_scores(result.events, d.events, tolerance=2)
+        assert scores["precision"] == 1.0 and scores["recall"] == 1.0

@@ -85,3 +85,38 @@ def test_cli_lists_tasks_as_json():
         rows["ManiLong-StackBlocks-v1"]["level"] == "LH-3" and rows["ManiLong-StackBlocks-v1"]["num_interactions"] == 12
     )
     assert rows["ManiLong-OpenDrawer-v1"]["num_variations"] == 3
+
+
+@pytest.mark.slow
+def test_rules_decompose_a_real_stackblocks_demo_into_four_cycles(demo_dir, tmp_path):
+    png = tmp_path / "timeline.png"
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "manilong_ms",
+            "decompose",
+            "--demo",
+            str(demo_dir / "episode_000000.h5"),
+            "--json",
+            "--plot",
+            str(png),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr
+    (record,) = json.loads(res.stdout)["demos"]
+    assert record["num_phases"] == 12 and record["cycles"] == 4
+    assert [e["type"] for e in record["true_events"]] == ["grasp", "release"] * 4
+    assert record["scores"]["precision"] == 1.0 and record["scores"]["recall"] == 1.0
+    assert png.stat().st_size > 10_000
+
+
+def test_a_demo_file_with_missing_fields_gives_a_clear_error(tmp_path):
+    bad = tmp_path / "episode_000002.h5"
+    with h5py.File(bad, "w") as f:
+        f.create_group("traj_0").create_dataset("actions", data=np.zeros((3, 8)))
+    bad.with_suffix(".json").write_text(json.dumps({"episodes": [{"episode_seed": 0}], "env_info": {"env_id": "x"}}))
+    with pytest.raises(DemoError, match="lacks the field 'manilong'"):
+        load_demo(bad)
