@@ -101,7 +101,7 @@ def generate(
 
 
 def decompose(
-    demo: list[Path],
+    demo: Annotated[list[Path], tyro.conf.UseAppendAction],
     method: Literal["rules", "vlm"] = "rules",
     json_out: Annotated[bool, tyro.conf.arg(name="json")] = False,
     tolerance: int = 2,
@@ -172,6 +172,44 @@ def decompose(
     )
 
 
+def labels(
+    demo: Annotated[list[Path], tyro.conf.UseAppendAction],
+    step: int,
+    radius: float = 0.05,
+    plot: Path | None = None,
+    json_out: Annotated[bool, tyro.conf.arg(name="json")] = False,
+) -> None:
+    """Ground-truth invariant region and correspondences of decision frame STEP of two demos of one task
+    (``--demo A --demo B``); PLOT draws both clouds with the region and a sample of correspondences."""
+    from manilong_ms.demos import load_demo
+    from manilong_ms.labels import LabelError, label_pair
+    from manilong_ms.visualize import plot_label_pair
+
+    if len(demo) != 2:
+        raise LabelError(f"give exactly two demos (--demo A --demo B), got {len(demo)}")
+    a, b = load_demo(demo[0]), load_demo(demo[1])
+    lab = label_pair(a, b, step, radius)
+    report = dict(
+        step=step,
+        decision=lab.label,
+        region_a=lab.region_a,
+        region_b=lab.region_b,
+        displacement=lab.displacement,
+        correspondences=len(lab.pairs),
+        candidates=lab.candidates,
+    )
+    if plot is not None:
+        plot_label_pair(
+            a.decisions[step]["xyz"],
+            b.decisions[step]["xyz"],
+            lab,
+            plot,
+            title=f"{a.task_id} frame {step} ({lab.label}): region {lab.region_a} / {lab.region_b}, "
+            f"mean displacement {lab.displacement * 1000:.1f} mm, {len(lab.pairs)} correspondences",
+        )
+    print(json.dumps(report) if json_out else "\n".join(f"{k}: {v}" for k, v in report.items()))
+
+
 def demo(out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1") -> None:
     """The quick-start job: one demonstration, its video and a picture of its first fused point cloud."""
     from manilong_ms.demos import episode_name, load_demo
@@ -225,29 +263,26 @@ def bench(
 
 
 COMMANDS = dict(
-    tasks=tasks, solve=solve, generate=generate, dataset=dataset, decompose=decompose, demo=demo, bench=bench
+    tasks=tasks,
+    solve=solve,
+    generate=generate,
+    dataset=dataset,
+    decompose=decompose,
+    labels=labels,
+    demo=demo,
+    bench=bench,
 )
 
 
 def main() -> None:
     from manilong_ms.decompose import PhaseError
     from manilong_ms.demos import DemoError
+    from manilong_ms.labels import LabelError
     from manilong_ms.tasks.registry import UnknownTaskError
     from manilong_ms.vlm import VLMError
 
     try:
-        tyro.extras.subcommand_cli_from_dict(
-            dict(
-                tasks=tasks,
-                solve=solve,
-                generate=generate,
-                dataset=dataset,
-                decompose=decompose,
-                demo=demo,
-                bench=bench,
-            ),
-            prog="manilong",
-        )
-    except (UnknownTaskError, DemoError, VLMError, PhaseError) as err:
+        tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="manilong")
+    except (UnknownTaskError, DemoError, VLMError, PhaseError, LabelError) as err:
         print(f"manilong: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -11,6 +11,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def _true_scale(ax, xyz: np.ndarray) -> None:
+    """One metre is as long on every axis (matplotlib otherwise stretches the flat z range)."""
+    ax.set_box_aspect(np.maximum(np.ptp(xyz.astype(np.float32), 0), 1e-3))
+
+
 def plot_point_cloud(
     xyz: np.ndarray, seg: np.ndarray, id_map: dict[int, tuple[str, str]], path: Path, title: str = ""
 ) -> Path:
@@ -26,12 +31,7 @@ def plot_point_cloud(
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.view_init(elev=35, azim=-150)
-    lo, hi = xyz.min(0), xyz.max(0)
-    span = float((hi - lo).max()) / 2
-    mid = (hi + lo) / 2
-    ax.set_xlim(mid[0] - span, mid[0] + span)
-    ax.set_ylim(mid[1] - span, mid[1] + span)
-    ax.set_zlim(max(mid[2] - span, 0), mid[2] + span)
+    _true_scale(ax, xyz)
     ax.legend(loc="upper left", fontsize=7, markerscale=4)
     ax.set_title(title)
     path = Path(path)
@@ -65,6 +65,34 @@ def plot_timeline(
     ax.legend(handles, labels, loc="upper center", ncol=5, fontsize=8, bbox_to_anchor=(0.5, 1.18))
     ax.set_xlim(0, len(opening) - 1)
     ax.set_title(title, fontsize=9, loc="left")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_label_pair(xyz_a: np.ndarray, xyz_b: np.ndarray, label, path: Path, sample: int = 20, title: str = "") -> Path:
+    """The two clouds of a labelled pair side by side: the invariant region in red, a sample of the
+    correspondences as same-coloured large markers in both."""
+    fig = plt.figure(figsize=(12, 5.5))
+    rng = np.random.default_rng(0)
+    pick = label.pairs[rng.permutation(len(label.pairs))[:sample]] if len(label.pairs) else np.zeros((0, 2), int)
+    cmap = plt.get_cmap("tab20")
+    for col, (xyz, mask, name) in enumerate(
+        ((xyz_a, label.mask_a, label.region_a), (xyz_b, label.mask_b, label.region_b))
+    ):
+        ax = fig.add_subplot(1, 2, col + 1, projection="3d")
+        xyz = xyz.astype(np.float32)
+        ax.scatter(*xyz[~mask].T, s=1, color="0.75")
+        ax.scatter(*xyz[mask].T, s=3, color="tab:red", label=f"invariant region: {name}")
+        for i, idx in enumerate(pick[:, col]):
+            ax.scatter(*xyz[idx], s=40, color=cmap(i % 20), edgecolor="black", linewidth=0.4)
+        ax.view_init(elev=35, azim=-150)
+        _true_scale(ax, xyz)
+        ax.set_title(f"demo {'ab'[col]}", fontsize=9)
+        ax.legend(loc="upper left", fontsize=8)
+    fig.suptitle(title, fontsize=10)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
