@@ -17,6 +17,7 @@ from mani_skill.agents.controllers import (
 from mani_skill.agents.registration import register_agent
 from mani_skill.utils import common, sapien_utils
 from mani_skill.utils.structs.actor import Actor
+from mani_skill.utils.structs.link import Link
 
 from manilong_ms.agents.xarm7_urdf import xarm7_urdf
 
@@ -90,19 +91,54 @@ class XArm7(BaseAgent):
         self.finger2_link = sapien_utils.get_obj_by_name(links, "right_finger")
         self.tcp = sapien_utils.get_obj_by_name(links, self.ee_link_name)
 
-    def is_grasping(self, object: Actor, min_force: float = 0.5, max_angle: float = 85) -> torch.Tensor:
-        """True where both fingers push on ``object`` with at least ``min_force`` newtons, roughly inwards."""
-        l_force = self.scene.get_pairwise_contact_forces(self.finger1_link, object)
-        r_force = self.scene.get_pairwise_contact_forces(self.finger2_link, object)
+    def grasped(self, objects: list[Actor | Link], min_force: float = 0.5, max_angle: float = 85) -> torch.Tensor:
+        """(num_envs, len(objects)): where both fingers push on the object with at least ``min_force``
+        newtons, roughly inwards. On CPU the scene's contacts are read once for all objects."""
+        if self.scene.gpu_sim_enabled:
+            pairs = [
+                (
+                    self.scene.get_pairwise_contact_forces(self.finger1_link, o),
+                    self.scene.get_pairwise_contact_forces(self.finger2_link, o),
+                )
+                for o in objects
+            ]
+        else:
+            pairs = self._cpu_finger_forces(objects)
         l_dir = self.finger1_link.pose.to_transformation_matrix()[..., :3, 1]
         r_dir = -self.finger2_link.pose.to_transformation_matrix()[..., :3, 1]
-        l_ok = (torch.linalg.norm(l_force, axis=1) >= min_force) & (
-            torch.rad2deg(common.compute_angle_between(l_dir, l_force)) <= max_angle
-        )
-        r_ok = (torch.linalg.norm(r_force, axis=1) >= min_force) & (
-            torch.rad2deg(common.compute_angle_between(r_dir, r_force)) <= max_angle
-        )
-        return l_ok & r_ok
+        out = []
+        for l_force, r_force in pairs:
+            l_ok = (torch.linalg.norm(l_force, axis=1) >= min_force) & (
+                torch.rad2deg(common.compute_angle_between(l_dir, l_force)) <= max_angle
+            )
+            r_ok = (torch.linalg.norm(r_force, axis=1) >= min_force) & (
+                torch.rad2deg(common.compute_angle_between(r_dir, r_force)) <= max_angle
+            )
+            out.append(l_ok & r_ok)
+        return torch.stack(out, -1) if out else torch.zeros(self.scene.num_envs, 0, dtype=torch.bool)
+
+    def _cpu_finger_forces(self, objects: list) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Contact forces on each object from each finger, from one pass over the scene's contacts (the
+        per-pair query walks every contact again for every pair)."""
+        fingers = [self.finger1_link._bodies[0].entity, self.finger2_link._bodies[0].entity]
+        index = {o._bodies[0].entity: i for i, o in enumerate(objects)}
+        impulse = np.zeros((2, len(objects), 3))
+        for contact in self.scene.px.get_contacts():
+            a, b = contact.bodies[0].entity, contact.bodies[1].entity
+            for f, finger in enumerate(fingers):
+                if a is finger and b in index:  # the impulse acts on the first body (ManiSkill's convention)
+                    sign, k = 1.0, index[b]
+                elif b is finger and a in index:
+                    sign, k = -1.0, index[a]
+                else:
+                    continue
+                impulse[f, k] += sign * np.sum([pt.impulse for pt in contact.points], axis=0)
+        forces = torch.as_tensor(impulse / self.scene.px.timestep, dtype=torch.float32)
+        return [(forces[0, k][None], forces[1, k][None]) for k in range(len(objects))]
+
+    def is_grasping(self, object: Actor | Link, min_force: float = 0.5, max_angle: float = 85) -> torch.Tensor:
+        """True where both fingers push on ``object`` with at least ``min_force`` newtons, roughly inwards."""
+        return self.grasped([object], min_force, max_angle)[:, 0]
 
     def is_static(self, threshold: float = 0.2) -> torch.Tensor:
         return torch.max(torch.abs(self.robot.get_qvel()[..., :-2]), 1)[0] <= threshold

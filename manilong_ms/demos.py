@@ -93,7 +93,9 @@ class _RobotStateLog(gym.Wrapper):
 
     def _update_events(self) -> None:
         base = self.env.unwrapped
-        held = {name for name, obj in base.graspable_objects().items() if bool(base.agent.is_grasping(obj)[0])}
+        objects = base.graspable_objects()
+        mask = base.agent.grasped(list(objects.values()))[0].tolist()
+        held = {name for name, is_held in zip(objects, mask, strict=True) if is_held}
         step = len(self.commands)  # index of the state row just logged
         self.events += [dict(step=step, type="grasp", object=n) for n in sorted(held - self._held)]
         self.events += [dict(step=step, type="release", object=n) for n in sorted(self._held - held)]

@@ -69,3 +69,28 @@ def test_controllers_step(mode, dim):
             e.step(e.action_space.sample())
     assert torch.isfinite(agent.robot.get_qpos()).all()
     e.close()
+
+
+def test_batched_grasp_check_matches_maniskills_contact_query():
+    from manilong_ms.agents.planner import MotionPlanner
+    from manilong_ms.tasks.long_horizon.stack_blocks import grasp_yaw
+    from manilong_ms.tasks.sampling import top_down_grasps
+    from manilong_ms.tasks.solver import Executor
+
+    e = gym.make("ManiLong-StackBlocks-v1", obs_mode="none", control_mode="pd_joint_pos")
+    e.reset(seed=0)
+    u = e.unwrapped
+    assert not u.agent.grasped(u.cubes).any()
+    ex = Executor(e, MotionPlanner.for_env(e))
+    cube = u.task_state()["targets"][0]
+    yaw = grasp_yaw(cube, u.task_state()["pad"].p)
+    ex.move(top_down_grasps([*cube.p[:2], 0.12], yaw))
+    ex.move(top_down_grasps(cube.p, yaw), linear=True, collision=False)
+    ex.close_gripper()
+    for obj in u.cubes:
+        ref = [u.scene.get_pairwise_contact_forces(f, obj) for f in (u.agent.finger1_link, u.agent.finger2_link)]
+        mine = u.agent._cpu_finger_forces([obj])[0]
+        assert all(torch.allclose(r, m, atol=1e-4) for r, m in zip(ref, mine, strict=True)), obj.name
+    assert u.agent.grasped(u.cubes)[0].tolist() == [True] + [False] * 7
+    assert u.agent.is_grasping(u.targets[0]).all()
+    e.close()

@@ -96,7 +96,7 @@ class StackBlocksEnv(ManiLongEnv):
         stacked = self._num_in_column()
         grasped = torch.zeros_like(stacked, dtype=torch.bool)
         if bool((stacked >= NUM_TARGETS).any()):  # contact queries are costly: only when they can matter
-            grasped = torch.stack([self.agent.is_grasping(c) for c in self.cubes], -1).any(-1)
+            grasped = self.agent.grasped(self.cubes).any(-1)
         return dict(success=(stacked >= NUM_TARGETS) & ~grasped, num_stacked=stacked)
 
     def planning_obstacles(self) -> list[Box]:

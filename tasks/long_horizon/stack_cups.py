@@ -108,7 +108,7 @@ class StackCupsEnv(ManiLongEnv):
         both = nested.all(-1)
         grasped = torch.zeros_like(both)
         if bool(both.any()):  # contact queries are costly: only when they can matter
-            grasped = torch.stack([self.agent.is_grasping(c) for c in self.cups], -1).any(-1)
+            grasped = self.agent.grasped(self.cups).any(-1)
         return dict(success=both & ~grasped, num_nested=nested.sum(-1))
 
     def planning_obstacles(self) -> list[Box]:

@@ -112,7 +112,7 @@ class MeatOffGrillEnv(ManiLongEnv):
         in_volume = self.meats_in_volume().gather(1, self.variation[:, None])[:, 0]
         grasped = torch.zeros_like(in_volume)
         if bool(in_volume.any()):  # contact queries are costly: only when they can matter
-            grasped = torch.stack([self.agent.is_grasping(m) for m in self.meats], -1).any(-1)
+            grasped = self.agent.grasped(self.meats).any(-1)
         return dict(success=in_volume & ~grasped, meat_in_volume=in_volume)
 
     def planning_obstacles(self) -> list[Box]:
