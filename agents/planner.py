@@ -6,6 +6,9 @@ reason, and RRT-Connect runs under a time limit so a plan always ends in bounded
 
 from __future__ import annotations
 
+import os
+import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import mplib
@@ -32,6 +35,21 @@ class PlanResult:
     """(T, 7) arm joint targets, one per control step."""
     reason: str = ""
     method: str = ""
+
+
+@contextmanager
+def _native_stdout_silenced():
+    """Sends what native code writes to file descriptor 1 to /dev/null for the duration."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def as_pose(target: sapien.Pose | np.ndarray) -> sapien.Pose:
@@ -214,9 +232,10 @@ class MotionPlanner:
             screw_reason = res["status"] if res["status"] != "Success" else "ended off target"
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
                 return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}")
-            res = self.planner.plan_qpos_to_pose(
-                goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
-            )
+            with _native_stdout_silenced():  # OMPL prints every invalid start state to stdout, breaking --json
+                res = self.planner.plan_qpos_to_pose(
+                    goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
+                )
             if res["status"] == "Success":
                 return PlanResult(True, res["position"], "", "rrt_connect")
             return PlanResult(False, reason=f"screw: {screw_reason}; rrt_connect: {res['status']}")
