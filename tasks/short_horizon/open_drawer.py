@@ -129,8 +129,9 @@ class Move(NamedTuple):
     linear: bool = False
 
 
-def drawer_moves(env: OpenDrawerEnv, flip: bool) -> list[Move]:
-    """The solver's moves for one of the two grasp flips: ready, pre-grasp, grasp and pull."""
+def drawer_moves(env: OpenDrawerEnv, flip: bool, pull_distance: float = PULL_DISTANCE) -> list[Move]:
+    """The solver's moves for one of the two grasp flips: ready, pre-grasp, grasp and a pull of
+    ``pull_distance`` metres."""
     state = env.task_state()
     handle, pull = state["handle"].p, state["pull_direction"]
     q = handle_grasp_quat(pull, flip)
@@ -142,7 +143,7 @@ def drawer_moves(env: OpenDrawerEnv, flip: bool) -> list[Move]:
         Move("ready", sapien.Pose(env.agent.tcp.pose.p[0].cpu().numpy(), pointing_down.q)),
         Move("pre_grasp", sapien.Pose(handle + PRE_GRASP_OFFSET * pull, q)),
         Move("grasp", sapien.Pose(handle, q), collision=False, linear=True),
-        Move("pull", sapien.Pose(handle + PULL_DISTANCE * pull, q), collision=False, linear=True),
+        Move("pull", sapien.Pose(handle + pull_distance * pull, q), collision=False, linear=True),
     ]
 
 

@@ -1,0 +1,195 @@
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from mani_skill.utils.structs.pose import Pose
+
+import manilong_ms.tasks  # noqa: F401
+from manilong_ms.agents.planner import MotionPlanner
+from manilong_ms.assets.drawer_chest import DRAWER_HEIGHT, DRAWER_WIDTH, drawer_center, leg_positions
+from manilong_ms.tasks.base import ROBOT_BASE, TABLE_CENTER, TABLE_HALF_SIZE
+from manilong_ms.tasks.long_horizon.put_item_in_drawer import (
+    CHEST_BEARING,
+    CHEST_BEARING_RANGE,
+    CHEST_DISTANCE,
+    CHEST_DISTANCE_RANGE,
+    CHEST_TOP,
+    CHEST_TURN,
+    CHEST_TURN_RANGE,
+    CUBE_HALF,
+    CUBE_MASS,
+    TOP_ITEM_XY,
+    drawer_floor,
+)
+from manilong_ms.tasks.registry import get_task
+from manilong_ms.tasks.solver import run_solver
+
+TASK = "ManiLong-PutItemInDrawer-v1"
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(TASK, control_mode="pd_joint_pos", obs_mode="none")
+    yield e
+    e.close()
+
+
+def _yaw(q) -> float:
+    return 2 * math.atan2(float(q[3]), float(q[0]))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def chest_local(env, xyz) -> np.ndarray:
+    """The cube's position in the chest frame."""
+    u = env.unwrapped
+    return (u.chest.pose.inv() * Pose.create_from_pq(torch.tensor([xyz], dtype=torch.float32))).p[0].numpy()
+
+
+def place_item(env, link, local) -> None:
+    """Puts the cube at ``local`` in the frame of ``link`` (a drawer link or the chest), edges aligned with it."""
+    u = env.unwrapped
+    world = link.pose * Pose.create_from_pq(torch.tensor([local], dtype=torch.float32))
+    u.item.set_pose(Pose.create_from_pq(world.p, u.chest.pose.q))
+    u.item.set_linear_velocity(torch.zeros(1, 3))
+    u.item.set_angular_velocity(torch.zeros(1, 3))
+
+
+def open_drawer(env, drawer: int, opening: float) -> None:
+    u = env.unwrapped
+    qpos = torch.zeros(1, 3)
+    qpos[0, u.drawer_dofs[drawer]] = opening
+    u.chest.set_qpos(qpos)
+
+
+def on_floor(drawer: int, y: float = 0.05) -> list[float]:
+    """A cube resting on the floor of ``drawer``, ``y`` in front of its centre, in the drawer's link frame."""
+    return [0.0, y, drawer_floor(drawer) + CUBE_HALF - float(drawer_center(drawer)[2])]
+
+
+def test_task_info_and_cube():
+    info = get_task(TASK).info()
+    assert (info.level, info.num_interactions, info.num_variations) == ("LH-1", 6, 3)
+    assert info.variation_names == ("bottom", "middle", "top")
+    assert (CUBE_HALF, CUBE_MASS) == (0.02, 0.064)
+
+
+def test_reset_layout_is_in_range_on_the_table_and_never_successful(env):
+    u = env.unwrapped
+    variations = set()
+    for seed in range(20):
+        env.reset(seed=seed)
+        assert not u.evaluate()["success"].any(), f"success at reset for seed {seed}"
+        assert torch.equal(u.drawer_openings(), torch.zeros(1, 3)), "drawers must start closed"
+        xy = u.chest.pose.p[0, :2].numpy() - ROBOT_BASE.p[:2]
+        distance, bearing = float(np.linalg.norm(xy)), math.atan2(xy[1], xy[0])
+        turn = _wrap(_yaw(u.chest.pose.q[0]) - bearing - math.pi / 2)
+        assert abs(distance - CHEST_DISTANCE) <= CHEST_DISTANCE_RANGE + 1e-5
+        assert abs(bearing - CHEST_BEARING) <= CHEST_BEARING_RANGE + 1e-5
+        assert abs(turn - CHEST_TURN) <= CHEST_TURN_RANGE + 1e-5
+        # every leg stands on the table
+        yaw, c = _yaw(u.chest.pose.q[0]), u.chest.pose.p[0].numpy()
+        for lx, ly in leg_positions():
+            leg = c[:2] + [math.cos(yaw) * lx - math.sin(yaw) * ly, math.sin(yaw) * lx + math.cos(yaw) * ly]
+            assert np.all(np.abs(leg - TABLE_CENTER[:2]) < np.array(TABLE_HALF_SIZE[:2])), (seed, leg)
+        # the cube stands on the chest top at its spot, aligned with the chest
+        local = chest_local(env, u.item.pose.p[0].tolist())
+        np.testing.assert_allclose(local, [*TOP_ITEM_XY, CHEST_TOP + CUBE_HALF], atol=1e-3)
+        assert abs(_wrap(_yaw(u.item.pose.q[0]) - yaw)) < 1e-4
+        assert not u.item_in_drawers().any()
+        variations.add(int(u.variation[0]))
+    assert variations == {0, 1, 2}, "all three drawers should be sampled"
+
+
+def test_same_seed_same_initial_state_and_different_seeds_differ(env):
+    def state(seed):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        return torch.cat([u.chest.pose.raw_pose, u.item.pose.raw_pose]), int(u.variation[0])
+
+    a, va = state(7)
+    b, vb = state(7)
+    c, _ = state(8)
+    assert torch.equal(a, b) and va == vb
+    assert not torch.allclose(a, c)
+
+
+def test_holding_still_never_succeeds_and_the_cube_stays_on_top():
+    e = gym.make(TASK, control_mode="pd_joint_delta_pos", obs_mode="none")
+    try:
+        for variation in range(3):
+            e.reset(seed=variation, options=dict(variation=variation))
+            start = e.unwrapped.item.pose.p.clone()
+            for _ in range(50):
+                _, _, _, _, info = e.step(torch.zeros(e.action_space.shape))
+                assert not info["success"].any()
+            assert torch.linalg.norm(e.unwrapped.item.pose.p - start) < 2e-3, "the cube must rest on the top"
+            assert e.unwrapped.drawer_openings().abs().max() < 1e-3
+    finally:
+        e.close()
+
+
+@pytest.mark.parametrize("chosen", [0, 1, 2])
+def test_success_is_the_cube_inside_the_chosen_drawer(env, chosen):
+    u = env.unwrapped
+    env.reset(seed=3, options=dict(variation=chosen))
+    drawer = u.drawers[chosen]
+    open_drawer(env, chosen, 0.2)
+    place_item(env, drawer, on_floor(chosen))
+    assert u.evaluate()["success"].all(), "a cube on the chosen drawer's floor must succeed"
+    hold = torch.cat([u.agent.robot.get_qpos()[0, :7], torch.ones(1)])
+    for _ in range(10):
+        _, _, _, _, info = env.step(hold)
+    assert info["success"].all(), "a cube resting in the drawer stays a success"
+
+    place_item(env, drawer, on_floor(chosen, y=-0.12))  # deep inside, under the chest's shell
+    assert u.evaluate()["success"].all()
+    rim = DRAWER_HEIGHT / 2
+    place_item(env, drawer, [0.0, 0.05, rim + CUBE_HALF + 0.05])
+    assert not u.evaluate()["success"].any(), "5 cm above the drawer's rim is not inside"
+    place_item(env, drawer, [DRAWER_WIDTH / 2 + CUBE_HALF + 0.05, 0.05, on_floor(chosen)[2]])
+    assert not u.evaluate()["success"].any(), "5 cm beside the drawer is not inside"
+    place_item(env, drawer, [0.0, 0.05 + 0.2 + 0.05, on_floor(chosen)[2]])
+    assert not u.evaluate()["success"].any(), "in front of the drawer's front wall is not inside"
+
+    other = (chosen + 1) % 3
+    open_drawer(env, other, 0.2)
+    place_item(env, u.drawers[other], on_floor(other))
+    assert not u.evaluate()["success"].any(), "another drawer does not count"
+    assert bool(u.evaluate()["item_in_drawer"][0, other])
+
+
+def test_task_state_has_the_cube_and_the_chosen_handle(env):
+    u = env.unwrapped
+    env.reset(seed=5, options=dict(variation=2))
+    state = u.task_state()
+    assert state["drawer"] == 2
+    np.testing.assert_allclose(state["item"].p, u.item.pose.p[0].numpy(), atol=1e-6)
+    handle = chest_local(env, state["handle"].p.tolist())
+    assert handle[2] > 0.4 and handle[1] > 0.2, "the top drawer's handle, on the chest front"
+
+
+@pytest.mark.slow
+def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
+    env.reset(seed=100)
+    planner = MotionPlanner.for_env(env)  # one planner for all episodes, as ``manilong solve`` and demos use it
+    outcomes = [run_solver(env, seed, planner=planner) for seed in range(100, 120)]
+    solved = sum(o.success for o in outcomes)
+    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]
+
+
+@pytest.mark.slow
+def test_a_seed_reproduces_the_solved_episode(env):
+    first = run_solver(env, 4)
+    a = env.unwrapped.item.pose.raw_pose.clone()
+    run_solver(env, 6)
+    again = run_solver(env, 4)
+    b = env.unwrapped.item.pose.raw_pose.clone()
+    # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets,
+    # so the settling at the end of a move can take a step more or less
+    assert first.success and again.success and abs(first.steps - again.steps) <= 5
+    torch.testing.assert_close(a[:, :3], b[:, :3], atol=5e-3, rtol=0)
