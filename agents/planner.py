@@ -161,7 +161,10 @@ class MotionPlanner:
         if refined is None:
             return None
         end = refined[: path.shape[1]]
-        return path if np.abs(end - path[-1]).max() < 1e-4 else np.vstack([path, end])
+        jump = np.abs(end - path[-1]).max()
+        if jump > 1.0:  # IK landed on another branch (e.g. the last joint wrapped by 2 pi): not a refinement
+            return None
+        return path if jump < 1e-4 else np.vstack([path, end])
 
     def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
         """A straight TCP line (position lerp, rotation slerp) solved by IK every centimetre / 3 degrees,

@@ -122,6 +122,8 @@ def run_solver(
     env.reset(seed=seed, options=options or {})
     if planner is None:
         planner = MotionPlanner.for_env(env)
+    else:  # a planner reused across episodes must not plan against the previous episode's scene
+        planner.set_obstacles(base.planning_obstacles())
     executor = Executor(env, planner, on_decision=on_decision)
     failure = ""
     try:

@@ -57,7 +57,7 @@ class TakeItemOutOfDrawerEnv(DrawerItemEnv):
       turned by -0.70 rad +- pi/8 (RLBench's base rotation bounds), which leaves them facing about +y as
       RLBench's do;
     - the cube lies on the drawer's floor, centred across it, 0.117 m in front of the drawer's centre (RLBench's
-      spot, which the drawer brings 0.35 m out of the chest when pulled), edges aligned with the chest; all
+      spot, which a 0.237 m pull brings 0.18 m in front of the chest), edges aligned with the chest; all
       drawers closed.
 
     **Success Conditions:**
