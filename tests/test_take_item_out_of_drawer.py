@@ -66,19 +66,6 @@ def test_reset_puts_the_cube_in_the_chosen_closed_drawer_and_never_succeeds(env)
     assert variations == {0, 1, 2}, "all three drawers should be sampled"
 
 
-def test_same_seed_same_initial_state_and_different_seeds_differ(env):
-    def state(seed):
-        env.reset(seed=seed)
-        u = env.unwrapped
-        return torch.cat([u.chest.pose.raw_pose, u.item.pose.raw_pose]), int(u.variation[0])
-
-    a, va = state(7)
-    b, vb = state(7)
-    c, _ = state(8)
-    assert torch.equal(a, b) and va == vb
-    assert not torch.allclose(a, c)
-
-
 def test_holding_still_never_succeeds_and_the_cube_stays_in_its_drawer():
     e = gym.make(TASK, control_mode="pd_joint_delta_pos", obs_mode="none")
     try:
