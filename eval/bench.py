@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -26,12 +27,20 @@ def _steps_per_second(env: gym.Env, steps: int, seed: int = 0) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def _seconds_per_call(fn, repeats: int) -> float:
-    fn()  # warm-up: the first render compiles shaders
-    start = time.perf_counter()
+def seconds_per_call(fn: Callable[[], object], repeats: int, cuda: bool = False) -> float:
+    """Median seconds per call after one warm-up call (the first render compiles shaders, the first
+    network call allocates); with ``cuda``, the device is synchronised around every call."""
+    fn()
+    times = []
     for _ in range(repeats):
+        if cuda:
+            torch.cuda.synchronize()
+        start = time.perf_counter()
         fn()
-    return (time.perf_counter() - start) / repeats
+        if cuda:
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - start)
+    return sorted(times)[len(times) // 2]
 
 
 def _make(task: str, **kwargs) -> gym.Env:
@@ -62,13 +71,13 @@ class SimBench:
         ref_env.close()
         ref_pc_env = _make(REFERENCE_TASK, obs_mode="pointcloud", sim_backend=self.sim_backend)
         ref_pc_env.reset(seed=0)
-        ref_capture = _seconds_per_call(lambda: ref_pc_env.unwrapped.get_obs(), self.captures)
+        ref_capture = seconds_per_call(lambda: ref_pc_env.unwrapped.get_obs(), self.captures)
         ref_pc_env.close()
         rows = []
         for task in task_ids:
             env = _make(task, obs_mode="state_dict", sim_backend=self.sim_backend)
             sps = _steps_per_second(env, self.steps)
-            capture = _seconds_per_call(env.unwrapped.capture_point_cloud, self.captures)
+            capture = seconds_per_call(env.unwrapped.capture_point_cloud, self.captures)
             env.close()
             rows.append(
                 dict(
@@ -131,7 +140,9 @@ class GpuBench:
             if task != REFERENCE_TASK:
                 pc = env.unwrapped.capture_point_cloud()
                 row["point_cloud_shape"] = list(pc.xyz.shape)
-                row["seconds_per_batched_capture"] = _seconds_per_call(env.unwrapped.capture_point_cloud, self.captures)
+                row["seconds_per_batched_capture"] = seconds_per_call(
+                    env.unwrapped.capture_point_cloud, self.captures, cuda=True
+                )
                 row["success_at_reset"] = float(env.unwrapped.evaluate()["success"].float().mean())
             env.close()
             rows.append(row)

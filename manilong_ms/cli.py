@@ -13,6 +13,7 @@ import tyro
 from tqdm import tqdm
 
 from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
+from manilong_ms.eval.model_bench import ModelsBench
 
 
 def _tasks():
@@ -253,12 +254,14 @@ def bench(
     cmd: Annotated[
         Annotated[SimBench, tyro.conf.subcommand("sim")]
         | Annotated[GpuBench, tyro.conf.subcommand("gpu")]
-        | Annotated[GenerateBench, tyro.conf.subcommand("generate")],
+        | Annotated[GenerateBench, tyro.conf.subcommand("generate")]
+        | Annotated[ModelsBench, tyro.conf.subcommand("models")],
         tyro.conf.OmitSubcommandPrefixes,
         tyro.conf.arg(name=""),
     ],
 ) -> None:
-    """Benchmarks: ``sim`` (against ManiSkill's PickCube-v1), ``gpu`` (physx_cuda batching), ``generate``."""
+    """Benchmarks: ``sim`` (against ManiSkill's PickCube-v1), ``gpu`` (physx_cuda batching), ``generate``,
+    ``models`` (network sizes and speeds, kernels against naive references)."""
     cmd.run()
 
 

@@ -1,9 +1,13 @@
-"""Batched point-set helpers on torch tensors: voxel downsampling and farthest-point sampling."""
+"""Batched point-set helpers on torch tensors: voxel downsampling, farthest-point sampling, and weighted
+Procrustes (rigid) registration, including the live action pose from a soft demo-to-live correspondence."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import fpsample
 import numpy as np
+import roma
 import torch
 
 
@@ -77,3 +81,92 @@ def _fps_torch(xyz: torch.Tensor, valid: torch.Tensor, n: int) -> torch.Tensor:
         k = torch.arange(n, device=xyz.device)[None] % counts[:, None]
         idx = torch.where(short[:, None], torch.gather(idx, 1, k), idx)
     return idx
+
+
+# Weighted covariance eigenvalues below this fraction of the points' squared scale count as zero: float32 rounding of
+# exactly collinear points gives ~1e-14, a 10 micrometre spread at 1 m gives 1e-10.
+_RANK_TOL = 1e-10
+
+
+@dataclass
+class Registration:
+    transform: torch.Tensor  # (B, 4, 4), dtype of the input, det(R) = +1; identity where not ok
+    ok: torch.Tensor  # (B,) bool, False where the registration is degenerate
+    reason: list[str]  # per batch element: "" when ok, else why not
+
+
+def _covariance_rank(points: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Numerical rank (B,) of the weighted covariance of points (B, K, 3) under normalized weights (B, K)."""
+    mean = torch.einsum("bk,bki->bi", weights, points)
+    centered = points - mean[:, None]
+    cov = torch.einsum("bk,bki,bkj->bij", weights, centered, centered)
+    scale = torch.einsum("bk,bk->b", weights, (points**2).sum(-1)) + cov.diagonal(dim1=1, dim2=2).sum(-1)
+    return (torch.linalg.eigvalsh(cov) > _RANK_TOL * scale[:, None]).sum(-1)
+
+
+def weighted_procrustes(
+    src: torch.Tensor, dst: torch.Tensor, weights: torch.Tensor | None = None, eps: float = 1e-8
+) -> Registration:
+    """Batched, differentiable weighted rigid registration (roma.rigid_points_registration, computed in float64):
+    src, dst (B, K, 3) paired points, weights (B, K) >= 0 -> T with T @ src ~= dst. Never a reflection.
+
+    Degenerate cases (all-zero weights, < 3 points with weight, collinear/coincident weighted points) are reported in
+    `ok`/`reason` and get the identity transform instead of NaN/garbage; gradients stay finite.
+    """
+    if src.dim() != 3 or src.shape[-1] != 3 or dst.shape != src.shape:
+        raise ValueError(f"weighted_procrustes: src and dst must both be (B, K, 3), got {src.shape} and {dst.shape}")
+    if weights is not None and weights.shape != src.shape[:2]:
+        raise ValueError(f"weighted_procrustes: weights must be {tuple(src.shape[:2])}, got {tuple(weights.shape)}")
+    x, y = src.double(), dst.double()
+    w = torch.ones(src.shape[:2], dtype=torch.float64, device=src.device) if weights is None else weights.double()
+    # eps keeps all-zero weights from dividing 0 by 0 inside roma; such rows are flagged below and replaced
+    R, t = roma.rigid_points_registration(x, y, w + eps)
+
+    with torch.no_grad():
+        w_sum = w.sum(-1)
+        n_weighted = (w > eps).sum(-1)
+        w_norm = w / w_sum.clamp_min(eps)[:, None]
+        src_rank, dst_rank = _covariance_rank(x, w_norm), _covariance_rank(y, w_norm)
+    checks = [
+        (w_sum <= eps, "weights sum to zero"),
+        (n_weighted < 3, "fewer than 3 weighted points"),
+        (src_rank < 2, "src points collinear or coincident (rank < 2)"),
+        (dst_rank < 2, "dst points collinear or coincident (rank < 2)"),
+    ]
+    bad = torch.stack([flag for flag, _ in checks], 1)
+    ok = ~bad.any(1)
+    reason = [next((why for (_, why), hit in zip(checks, row, strict=True) if hit), "") for row in bad.tolist()]
+
+    T = roma.Rigid(R, t).to_homogeneous()
+    T = torch.where(ok[:, None, None], T, torch.eye(4, dtype=torch.float64, device=src.device))
+    return Registration(transform=T.to(src.dtype), ok=ok, reason=reason)
+
+
+def pose_from_correspondence(
+    demo_points: torch.Tensor,
+    live_points: torch.Tensor,
+    corr: torch.Tensor,
+    demo_pose: torch.Tensor,
+    top_k: int | None = None,
+) -> Registration:
+    """Live action pose T_j = Delta @ T_i from a soft demo-to-live correspondence (IMOP).
+
+    demo_points (B, M, 3) region points of the demo state, live_points (B, N, 3), corr (B, M, N) soft correspondence
+    weights (e.g. dual-softmax), demo_pose (B, 4, 4) = T_i. The top max(M, N) entries of corr (or top_k) become
+    weighted pairs (demo point m, live point n, weight corr[m, n]); their registration is Delta. Returns the
+    Registration with transform = Delta @ T_i and the registration's ok/reason.
+    """
+    B, M, _ = demo_points.shape
+    N = live_points.shape[1]
+    if live_points.shape != (B, N, 3) or corr.shape != (B, M, N) or demo_pose.shape != (B, 4, 4):
+        raise ValueError(
+            "pose_from_correspondence: expected demo_points (B, M, 3), live_points (B, N, 3), corr (B, M, N), "
+            f"demo_pose (B, 4, 4), got {tuple(demo_points.shape)}, {tuple(live_points.shape)}, "
+            f"{tuple(corr.shape)}, {tuple(demo_pose.shape)}"
+        )
+    k = min(max(M, N) if top_k is None else top_k, M * N)
+    weight, flat = torch.topk(corr.reshape(B, M * N), k, dim=1)
+    src = torch.gather(demo_points, 1, (flat // N)[..., None].expand(-1, -1, 3))
+    dst = torch.gather(live_points, 1, (flat % N)[..., None].expand(-1, -1, 3))
+    reg = weighted_procrustes(src, dst, weight)
+    return Registration(transform=reg.transform.to(demo_pose.dtype) @ demo_pose, ok=reg.ok, reason=reg.reason)
