@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from dataclasses import asdict
@@ -9,11 +10,13 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
+import torch
 import tyro
 from tqdm import tqdm
 
 from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
 from manilong_ms.eval.model_bench import ModelsBench
+from manilong_ms.train.config import NETWORKS, TrainConfig
 
 
 def _tasks():
@@ -265,6 +268,68 @@ def bench(
     cmd.run()
 
 
+def train(
+    network: Annotated[Literal["region", "matcher", "router", "all"], tyro.conf.Positional],
+    cfg: Annotated[TrainConfig, tyro.conf.arg(name="")],
+) -> None:
+    """Train NETWORK (region | matcher | router, or all three in sequence into OUT/<network>) on the SH train
+    split of the dataset DATA; the training tables are built on first use into DATA/training. Resumes from
+    OUT/last.pt. Config overrides like --optim.lr 3e-4; --config tiny|paper sets the backbone size."""
+    from manilong_ms.train.data import build_training_data
+    from manilong_ms.train.trainer import train as run_training
+
+    data = build_training_data(cfg.data, validation_every=cfg.validation_every)
+    networks = NETWORKS if network == "all" else (network,)
+    for name in networks:
+        out = cfg.out / name if network == "all" else cfg.out
+        record = run_training(dataclasses.replace(cfg, network=name, out=out), data)
+        if record:
+            print(json.dumps(record))
+
+
+def validate(
+    run: Path,
+    data: Path,
+    json_out: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    batch_size: int = 2,
+) -> None:
+    """Recompute the validation metrics of the trained network(s) in RUN (a run folder, or a folder of them as
+    written by ``train all``) on the held-out demos of the dataset DATA, next to the metrics recorded there."""
+    from manilong_ms.train.checkpoint import CheckpointError, load_model
+    from manilong_ms.train.data import VALIDATION_EVERY, build_training_data
+    from manilong_ms.train.trainer import evaluate, objective_for
+
+    runs = [run] if (run / "config.json").exists() else [run / n for n in NETWORKS if (run / n).exists()]
+    if not runs:
+        raise CheckpointError(f"{run} is not a run folder (no config.json) and holds none")
+    report = []
+    for r in runs:
+        network, model, config = load_model(r)
+        # runs from before the hold-out was configurable used the default
+        table = build_training_data(data, validation_every=config.get("validation_every", VALIDATION_EVERY))
+        cfg = dataclasses.replace(TrainConfig(data=data, out=r), network=network, points=config["points"])
+        cfg = dataclasses.replace(cfg, **{network: type(getattr(cfg, network))(**config[network])})
+        metrics = evaluate(objective_for(cfg), model, table, table.split(True), torch.device("cpu"), batch_size)
+        recorded_path = r / "metrics.json"
+        recorded = json.loads(recorded_path.read_text())["validation"] if recorded_path.exists() else None
+        report.append(
+            dict(
+                run=str(r),
+                network=network,
+                validation=metrics,
+                recorded=recorded,
+                matches_recorded=recorded is not None
+                and all(abs(recorded[k] - v) <= 1e-6 * max(1.0, abs(v)) for k, v in metrics.items()),
+            )
+        )
+    if json_out:
+        print(json.dumps(report, indent=2))
+    else:
+        for row in report:
+            values = "  ".join(f"{k} {v:.4g}" for k, v in row["validation"].items())
+            print(f"{row['network']:8s} {values}  (recorded: {'same' if row['matches_recorded'] else 'differs'})")
+
+
 COMMANDS = dict(
     tasks=tasks,
     solve=solve,
@@ -274,6 +339,8 @@ COMMANDS = dict(
     labels=labels,
     demo=demo,
     bench=bench,
+    train=train,
+    validate=validate,
 )
 
 
@@ -282,10 +349,23 @@ def main() -> None:
     from manilong_ms.demos import DemoError
     from manilong_ms.labels import LabelError
     from manilong_ms.tasks.registry import UnknownTaskError
+    from manilong_ms.train.checkpoint import CheckpointError
+    from manilong_ms.train.data import TrainingDataError
+    from manilong_ms.train.trainer import TrainingError
     from manilong_ms.vlm import VLMError
 
+    errors = (
+        UnknownTaskError,
+        DemoError,
+        VLMError,
+        PhaseError,
+        LabelError,
+        CheckpointError,
+        TrainingDataError,
+        TrainingError,
+    )
     try:
         tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="manilong")
-    except (UnknownTaskError, DemoError, VLMError, PhaseError, LabelError) as err:
+    except errors as err:
         print(f"manilong: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None

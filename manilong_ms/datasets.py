@@ -196,7 +196,7 @@ def _previous_results(out: Path) -> dict:
     }
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -221,7 +221,7 @@ def write_manifest(out: Path, plan: Plan, results: dict, point_clouds: bool, sec
             files = {}
             for ext in ("h5", "json"):
                 p = split_dir / f"{episode_name(k)}.{ext}"
-                files[ext] = dict(path=str(p.relative_to(out)), bytes=p.stat().st_size, sha256=_sha256(p))
+                files[ext] = dict(path=str(p.relative_to(out)), bytes=p.stat().st_size, sha256=file_sha256(p))
                 total_bytes += files[ext]["bytes"]
             seed = json.loads((split_dir / f"{episode_name(k)}.json").read_text())["episodes"][0]["episode_seed"]
             res = results.get((job.task, job.split, k), {})
@@ -298,7 +298,7 @@ def _check_episode(out: Path, task: str, ep: dict, point_clouds: bool) -> list[s
             return [f"{p}: missing"]
         if p.stat().st_size != f["bytes"]:
             problems.append(f"{p}: size {p.stat().st_size} bytes, manifest says {f['bytes']} (truncated or changed)")
-        elif _sha256(p) != f["sha256"]:
+        elif file_sha256(p) != f["sha256"]:
             problems.append(f"{p}: checksum does not match the manifest")
     if problems:
         return problems

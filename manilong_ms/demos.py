@@ -9,7 +9,8 @@ this package's additions inside the same h5 under ``traj_0/manilong``:
 - ``events`` (JSON attribute): the true gripper events ``{step, type: grasp|release, object}``, the state row
   at which the fingers started or stopped holding an object (from contact forces, not from the commands);
 - ``decisions/<k>``: the point cloud at decision frame k (before each waypoint, and at the end): ``xyz``
-  float16, ``rgb`` uint8, ``seg`` int16 instance ids, attributes ``label`` and ``step``; the id -> (name,
+  float16, ``rgb`` uint8, ``seg`` int16 instance ids, attributes ``label``, ``step`` and ``collision`` (whether
+  the waypoint's motion was planned with collision checking: the action's collision flag); the id -> (name,
   class) map is the JSON attribute ``id_map`` of ``decisions``.
 
 Files are written in a temporary folder and moved in place, the ``.json`` last: an episode exists when its
@@ -156,13 +157,14 @@ def record_episode(
     log = _RobotStateLog(rec)
     frames: list[dict] = []
 
-    def on_decision(label: str) -> None:
+    def on_decision(label: str, collision: bool) -> None:
         if point_clouds:
             pc = base.capture_point_cloud()
             frames.append(
                 dict(
                     label=label,
                     step=len(log.commands),
+                    collision=collision,
                     xyz=pc.xyz[0].cpu().numpy(),
                     rgb=pc.rgb[0].cpu().numpy(),
                     seg=pc.seg[0].cpu().numpy(),
@@ -170,7 +172,7 @@ def record_episode(
                 )
             )
         else:
-            frames.append(dict(label=label, step=len(log.commands)))
+            frames.append(dict(label=label, step=len(log.commands), collision=collision))
 
     outcome = run_solver(log, seed, on_decision=on_decision, planner=planner)
     rec.close()
@@ -189,7 +191,7 @@ def record_episode(
         dec = grp.create_group("decisions")
         for k, fr in enumerate(frames):
             g = dec.create_group(str(k))
-            g.attrs["label"], g.attrs["step"] = fr["label"], fr["step"]
+            g.attrs["label"], g.attrs["step"], g.attrs["collision"] = fr["label"], fr["step"], fr["collision"]
             if point_clouds:
                 g.create_dataset("xyz", data=fr["xyz"].astype(np.float16), **COMPRESSION)
                 g.create_dataset("rgb", data=fr["rgb"], **COMPRESSION)
@@ -243,7 +245,10 @@ def load_demo(h5_path: Path) -> Demo:
             decisions = []
             for k in sorted(dec, key=int):
                 g = dec[k]
+                if "collision" not in g.attrs:
+                    raise DemoError(f"demo file {h5_path} lacks the attribute 'collision' of decision frame {k}")
                 frame = dict(label=str(g.attrs["label"]), step=int(g.attrs["step"]))
+                frame["collision"] = bool(g.attrs["collision"])
                 frame.update({name: g[name][()] for name in ("xyz", "rgb", "seg") if name in g})
                 decisions.append(frame)
             actions = traj["actions"][()]

@@ -1,4 +1,4 @@
-"""Batched point-set helpers on torch tensors: voxel downsampling, farthest-point sampling, and weighted
+"""Batched geometry on torch tensors: voxel downsampling, farthest-point sampling, SE(3) helpers, and weighted
 Procrustes (rigid) registration, including the live action pose from a soft demo-to-live correspondence."""
 
 from __future__ import annotations
@@ -9,6 +9,7 @@ import fpsample
 import numpy as np
 import roma
 import torch
+import torch.nn.functional as F
 
 
 def voxel_downsample_mask(xyz: torch.Tensor, valid: torch.Tensor, voxel_size: float) -> torch.Tensor:
@@ -170,3 +171,27 @@ def pose_from_correspondence(
     dst = torch.gather(live_points, 1, (flat % N)[..., None].expand(-1, -1, 3))
     reg = weighted_procrustes(src, dst, weight)
     return Registration(transform=reg.transform.to(demo_pose.dtype) @ demo_pose, ok=reg.ok, reason=reg.reason)
+
+
+def pose_matrix(pose7: torch.Tensor) -> torch.Tensor:
+    """(..., 7) poses (x, y, z, qw, qx, qy, qz), ManiSkill's order -> (..., 4, 4) homogeneous matrices."""
+    out = torch.zeros(*pose7.shape[:-1], 4, 4, dtype=pose7.dtype, device=pose7.device)
+    out[..., :3, :3] = roma.unitquat_to_rotmat(F.normalize(pose7[..., [4, 5, 6, 3]], dim=-1))
+    out[..., :3, 3] = pose7[..., :3]
+    out[..., 3, 3] = 1
+    return out
+
+
+def yaw_shift(yaw: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """Rigid transforms (B, 4, 4): rotation by ``yaw`` (B,) radians about the world z axis, then an xy ``shift``
+    (B, 2)."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    out = torch.eye(4, dtype=yaw.dtype, device=yaw.device).repeat(len(yaw), 1, 1)
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, -s, s, c
+    out[:, :2, 3] = shift
+    return out
+
+
+def transform_points(T: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
+    """T (..., 4, 4) applied to points (..., N, 3)."""
+    return xyz @ T[..., :3, :3].transpose(-1, -2) + T[..., None, :3, 3]

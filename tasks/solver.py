@@ -32,7 +32,8 @@ class Executor:
 
     env: object
     planner: MotionPlanner
-    on_decision: Callable[[str], None] | None = None
+    on_decision: Callable[[str, bool], None] | None = None
+    """called before every waypoint with its label and whether it is planned with collision checking"""
     gripper: float = GRIPPER_OPEN_ACTION
     log: list[str] = field(default_factory=list)
 
@@ -47,9 +48,9 @@ class Executor:
         action = np.hstack([arm_q, self.gripper]).astype(np.float32)
         return self.env.step(torch.from_numpy(action)[None] if self.base.num_envs > 1 else action)
 
-    def decision(self, label: str) -> None:
+    def decision(self, label: str, collision: bool = True) -> None:
         if self.on_decision is not None:
-            self.on_decision(label)
+            self.on_decision(label, collision)
 
     def move(
         self,
@@ -66,7 +67,7 @@ class Executor:
         the last target for up to ``settle`` steps until every arm joint is within ``tol`` rad of it; raises
         SolverFailed if no goal can be planned. ``linear``, ``collision`` and ``ignore`` are those of
         ``MotionPlanner.plan``; obstacles are refreshed from the env's current state first."""
-        self.decision(label)
+        self.decision(label, collision)
         self.planner.set_obstacles(self.base.planning_obstacles())
         reasons = []
         tcp_q = self.base.agent.tcp.pose.q[0].cpu().numpy()
@@ -113,7 +114,7 @@ def run_solver(
     env,
     seed: int,
     options: dict | None = None,
-    on_decision: Callable[[str], None] | None = None,
+    on_decision: Callable[[str, bool], None] | None = None,
     planner: MotionPlanner | None = None,
 ) -> SolveOutcome:
     """Resets ``env`` with ``seed`` and runs its task's scripted solver; returns the outcome."""

@@ -103,7 +103,7 @@ def test_a_held_lid_on_the_jar_does_not_count(env):
     u = env.unwrapped
     at_release = {}
 
-    def record(label):
+    def record(label, collision):
         if label == "release":
             at_release.update({k: bool(v[0]) for k, v in u.evaluate().items()})
 

@@ -35,6 +35,8 @@ def test_generated_demo_has_robot_state_and_compact_point_clouds(demo_dir):
     assert frame["xyz"].shape == (4096, 3)
     names = {demo.id_map[int(i)][0] for i in np.unique(frame["seg"])}
     assert {"target_cube_0", "target_pad"} <= names
+    flags = {f["label"]: f["collision"] for f in demo.decisions}
+    assert flags["grasp_cube_0"] is False and flags["above_cube_0"] is True, "the action's collision flag"
     assert h5.stat().st_size < 5e6, "point clouds must be stored compactly"
     meta = json.loads(h5.with_suffix(".json").read_text())
     assert meta["env_info"]["env_id"] == TASK and meta["episodes"][0]["success"]

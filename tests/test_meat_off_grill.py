@@ -120,7 +120,7 @@ def test_a_meat_held_in_the_volume_does_not_count(env):
     u = env.unwrapped
     seen = {}
 
-    def on_decision(label: str) -> None:
+    def on_decision(label: str, collision: bool) -> None:
         if label == "release":  # the meat is in the volume, still between the closed fingers
             seen.update(u.evaluate())
 

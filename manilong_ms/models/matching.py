@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from manilong_ms.geometry import pose_from_correspondence
+from manilong_ms.geometry import pose_from_correspondence, transform_points
 from manilong_ms.models.attention import AttentionLayer, CrossSelfCross, Dense, PositionEmbedding
 from manilong_ms.models.losses import correspondence_loss
 from manilong_ms.models.ptv3 import BACKBONES, PointBatch, PTv3
@@ -118,7 +118,7 @@ class RegionMatchingNet(nn.Module):
             if self.cfg.reregister and i < len(self.stages) - 1:
                 eye = torch.eye(4, dtype=coord_a.dtype, device=coord_a.device).expand(n, 4, 4)
                 delta = pose_from_correspondence(coord_a, b.coord, self._correspondence(a, b), eye).transform
-                coord_a = coord_a @ delta[:, :3, :3].transpose(1, 2) + delta[:, None, :3, 3]
+                coord_a = transform_points(delta, coord_a)
                 pos_a = self.pos(coord_a)
         n_region, n_voxels = len(region.coord), len(a.columns())
         voxel = hierarchy.to_input(torch.arange(len(level.coord), device=x.device)[:, None], self.cfg.level)[:, 0]

@@ -1,0 +1,1 @@
+"""Training: tables of labelled examples, objectives of the three networks, the trainer, checkpoints."""
