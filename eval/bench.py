@@ -166,11 +166,11 @@ class GenerateBench:
         from pathlib import Path
 
         import manilong_ms.tasks as registry
-        from manilong_ms.datasets import _env_and_planner, generate_episode
+        from manilong_ms.datasets import env_and_planner, generate_episode
 
         rows = []
         for task in self.tasks or sorted(registry.TASKS):
-            _env_and_planner(task, video=False)  # build the env outside the timing
+            env_and_planner(task, video=False)  # build the env outside the timing
             row = dict(task=task)
             for label, pcs in (("with_point_clouds", True), ("without_point_clouds", False)):
                 with tempfile.TemporaryDirectory() as tmp:

@@ -214,13 +214,18 @@ def labels(
     print(json.dumps(report) if json_out else "\n".join(f"{k}: {v}" for k, v in report.items()))
 
 
-def demo(out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1") -> None:
-    """The quick-start job: one demonstration, its video and a picture of its first fused point cloud."""
+def demo(
+    out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1", trials: int = 3, workers: int = 2
+) -> None:
+    """The main job, offline: one demonstration of an unseen long-horizon task (video and a picture of its first
+    fused point cloud), then ManiLong-Shot (the committed tiny checkpoints) and the replay baseline imitating it on
+    TRIALS new layouts, a report with the success rates, and a video of an evaluation episode of each policy."""
     from manilong_ms.demos import episode_name, load_demo
+    from manilong_ms.eval.report import render
     from manilong_ms.visualize import plot_point_cloud
 
-    generate(task, num_demos=1, out=out, video=True)
-    split_dir = Path(out) / task / "train"
+    generate(task, num_demos=1, split="oneshot", out=out, video=True)
+    split_dir = Path(out) / task / "oneshot"
     h5 = split_dir / f"{episode_name(0)}.h5"
     d = load_demo(h5)
     first = d.decisions[0]
@@ -233,6 +238,16 @@ def demo(out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1") ->
     )
     mp4 = split_dir / f"{episode_name(0)}.mp4"
     print(f"demonstration: {h5}\nvideo: {mp4 if mp4.exists() else '(not written)'}\npoint cloud: {png}")
+    runs = []
+    for policy in ("manilong", "replay"):
+        runs.append(Path(out) / "eval" / policy)
+        evaluate(policy, runs[-1], Path(out), tasks=[task], seeds=1, trials=trials, workers=workers, videos=1)
+    render(runs, Path(out) / "eval")
+    for run in runs:
+        result = json.loads((run / "results.json").read_text())["tasks"][task]
+        print(f"{run.name:9s} success {result['success_mean']:.2f} on {result['episodes']} new layouts")
+    videos = [str(v) for r in runs for v in sorted((r / "videos").glob("*.mp4"))]
+    print(f"report: {Path(out) / 'eval' / 'report.md'}\nvideos: {', '.join(videos)}")
 
 
 def dataset(
@@ -275,14 +290,12 @@ def train(
     """Train NETWORK (region | matcher | router, or all three in sequence into OUT/<network>) on the SH train
     split of the dataset DATA; the training tables are built on first use into DATA/training. Resumes from
     OUT/last.pt. Config overrides like --optim.lr 3e-4; --config tiny|paper sets the backbone size."""
-    from manilong_ms.train.data import build_training_data
     from manilong_ms.train.trainer import train as run_training
 
-    data = build_training_data(cfg.data, validation_every=cfg.validation_every)
     networks = NETWORKS if network == "all" else (network,)
     for name in networks:
         out = cfg.out / name if network == "all" else cfg.out
-        record = run_training(dataclasses.replace(cfg, network=name, out=out), data)
+        record = run_training(dataclasses.replace(cfg, network=name, out=out))
         if record:
             print(json.dumps(record))
 
@@ -291,10 +304,12 @@ def validate(
     run: Path,
     data: Path,
     json_out: Annotated[bool, tyro.conf.arg(name="json")] = False,
-    batch_size: int = 2,
+    batch_size: int | None = None,
 ) -> None:
     """Recompute the validation metrics of the trained network(s) in RUN (a run folder, or a folder of them as
-    written by ``train all``) on the held-out demos of the dataset DATA, next to the metrics recorded there."""
+    written by ``train all``) on the held-out demos of the dataset DATA, next to the metrics recorded there.
+    BATCH_SIZE defaults to the run's (the backbone voxelizes each batch on one grid, so batches of another size
+    can change the last digits)."""
     from manilong_ms.train.checkpoint import CheckpointError, load_model
     from manilong_ms.train.data import VALIDATION_EVERY, build_training_data
     from manilong_ms.train.trainer import evaluate, objective_for
@@ -309,7 +324,8 @@ def validate(
         table = build_training_data(data, validation_every=config.get("validation_every", VALIDATION_EVERY))
         cfg = dataclasses.replace(TrainConfig(data=data, out=r), network=network, points=config["points"])
         cfg = dataclasses.replace(cfg, **{network: type(getattr(cfg, network))(**config[network])})
-        metrics = evaluate(objective_for(cfg), model, table, table.split(True), torch.device("cpu"), batch_size)
+        size = batch_size or config["batch_size"]
+        metrics = evaluate(objective_for(cfg), model, table, table.split(True), torch.device("cpu"), size)
         recorded_path = r / "metrics.json"
         recorded = json.loads(recorded_path.read_text())["validation"] if recorded_path.exists() else None
         report.append(
@@ -330,6 +346,65 @@ def validate(
             print(f"{row['network']:8s} {values}  (recorded: {'same' if row['matches_recorded'] else 'differs'})")
 
 
+def evaluate(
+    policy: Literal["manilong", "replay"],
+    out: Path,
+    data: Path,
+    tasks: list[str] | None = None,
+    suite: Literal["slice"] | None = None,
+    seeds: int = 5,
+    trials: int = 25,
+    budget: int = 0,
+    workers: int = 1,
+    checkpoint: Path | None = None,
+    positioning: bool = True,
+    videos: int = 1,
+) -> None:
+    """One-shot evaluation of POLICY on TASKS (or the SUITE's long-horizon tasks), each imitating its one
+    demonstration DATA/<task>/oneshot/episode_000000.h5, SEEDS x TRIALS new layouts, at most BUDGET decisions
+    (0: 25 SH / 50 LH). CHECKPOINT: a folder holding region/, matcher/, router/ runs (default: the committed
+    tiny models). Writes OUT/results.json, OUT/episodes.jsonl and VIDEOS mp4s per task to OUT/videos; rerunning
+    skips finished episodes."""
+    from functools import partial
+
+    from manilong_ms.datasets import SLICE_ONESHOT
+    from manilong_ms.demos import DemoError
+    from manilong_ms.eval.rollout import Protocol, evaluate_policy
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+    from manilong_ms.policy.replay import ReplayPolicy
+    from manilong_ms.tasks.registry import get_task
+
+    chosen = list(tasks or []) + (list(SLICE_ONESHOT) if suite == "slice" else [])
+    if not chosen:
+        raise DemoError("eval: give --tasks or --suite")
+    demos = {}
+    for task in chosen:
+        get_task(task)
+        demos[task] = data / task / "oneshot" / "episode_000000.h5"
+        if not demos[task].exists():
+            raise DemoError(f"no one-shot demonstration of {task}: {demos[task]} (manilong generate --split oneshot)")
+    if policy == "manilong":
+        runs = {n: checkpoint / n for n in NETWORKS} if checkpoint else {}
+        make = partial(ManiLongShotPolicy, **runs, positioning=positioning)
+    else:
+        make = ReplayPolicy
+    config = dict(policy=policy, checkpoint=str(checkpoint) if checkpoint else "default", positioning=positioning)
+    results = evaluate_policy(policy, make, demos, out, Protocol(seeds, trials, budget, videos), workers, config)
+    for task, row in results["tasks"].items():
+        print(
+            f"{task:34s} success {row['success_mean']:.2f} ± {row['success_std']:.2f} over {row['episodes']} episodes"
+        )
+    print(json.dumps(dict(out=str(out), summary=results["summary"])))
+
+
+def report(runs: Annotated[list[Path], tyro.conf.Positional], out: Path | None = None) -> None:
+    """Markdown report (paper-style table, average rank, the paper's figures beside ours) and a bar plot from the
+    results.json of each run folder in RUNS, into OUT (default: the first run folder)."""
+    from manilong_ms.eval.report import render
+
+    print(render(runs, out or runs[0]))
+
+
 COMMANDS = dict(
     tasks=tasks,
     solve=solve,
@@ -341,6 +416,8 @@ COMMANDS = dict(
     bench=bench,
     train=train,
     validate=validate,
+    eval=evaluate,
+    report=report,
 )
 
 

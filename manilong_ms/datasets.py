@@ -84,7 +84,8 @@ def slice_plan(train_demos: int = SLICE_TRAIN_DEMOS, eval_episodes: int = SLICE_
 _ENVS: dict = {}
 
 
-def _env_and_planner(task: str, video: bool):
+def env_and_planner(task: str, video: bool):
+    """This process's CPU env (joint-position control) and motion planner for ``task``, built once."""
     from manilong_ms.agents.planner import MotionPlanner
     from manilong_ms.demos import make_demo_env
 
@@ -100,7 +101,7 @@ def generate_episode(task: str, split: str, out_dir: str, index: int, point_clou
     """Records episode ``index`` (trying its attempt seeds in order); runs in a worker process."""
     from manilong_ms.demos import record_episode
 
-    env, planner = _env_and_planner(task, video)
+    env, planner = env_and_planner(task, video)
     failures = []
     start = time.perf_counter()
     for attempt in range(MAX_ATTEMPTS):

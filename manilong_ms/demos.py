@@ -225,6 +225,8 @@ class Demo:
     decisions: list[dict]
     id_map: dict[int, tuple[str, str]]
     events: list[dict]
+    reset_options: dict = field(default_factory=dict)
+    """the options the episode was reset with (e.g. its variation)"""
 
 
 def load_demo(h5_path: Path) -> Demo:
@@ -260,4 +262,7 @@ def load_demo(h5_path: Path) -> Demo:
     except (OSError, ValueError) as err:
         raise DemoError(f"corrupt demo file {h5_path}: {err}") from err
     episode = meta["episodes"][0]
-    return Demo(meta["env_info"]["env_id"], int(episode["episode_seed"]), actions, robot, decisions, id_map, events)
+    options = episode.get("reset_kwargs", {}).get("options", {})
+    return Demo(
+        meta["env_info"]["env_id"], int(episode["episode_seed"]), actions, robot, decisions, id_map, events, options
+    )

@@ -86,12 +86,12 @@ def test_augmentation_moves_points_and_poses_together(tables):
     motion = augmentation(AugmentConfig(), 2, torch.Generator().manual_seed(0))
     still = frame_clouds(
         rows,
-        previous_collision(tables, index),
+        previous_collision(tables.frames, index),
         torch.eye(4, dtype=torch.float64).repeat(2, 1, 1),
         POINTS,
         torch.device("cpu"),
     )
-    moved = frame_clouds(rows, previous_collision(tables, index), motion, POINTS, torch.device("cpu"))
+    moved = frame_clouds(rows, previous_collision(tables.frames, index), motion, POINTS, torch.device("cpu"))
     assert not torch.allclose(moved.points.coord, still.points.coord, atol=1e-3)
     # points in the gripper frame do not change when the scene and the gripper move together
     torch.testing.assert_close(moved.points.feat[:, 6:9], still.points.feat[:, 6:9], atol=1e-4, rtol=0)
@@ -224,3 +224,48 @@ def test_wandb_writes_an_offline_run_and_validate_reproduces_the_recorded_metric
     validate(tmp_path / "run", dataset, json_out=True)
     (row,) = json.loads(capsys.readouterr().out)
     assert row["network"] == "router" and row["matches_recorded"], row
+
+
+@pytest.mark.slow
+def test_torchrun_with_two_cpu_processes_trains_with_ddp(dataset, tables, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    torchrun = Path(sys.executable).parent / "torchrun"
+    manilong = Path(sys.executable).parent / "manilong"
+    out = tmp_path / "ddp"
+    args = [
+        "train",
+        "region",
+        "--data",
+        str(dataset),
+        "--out",
+        str(out),
+        "--steps",
+        "3",
+        "--batch-size",
+        "2",
+        "--points",
+        "256",
+        "--validation-every",
+        "2",
+        "--val-every",
+        "3",
+        "--val-pairs",
+        "2",
+        "--wandb.mode",
+        "disabled",
+        "--threads",
+        "1",
+    ]
+    proc = subprocess.run(
+        [str(torchrun), "--standalone", "--nproc-per-node", "2", str(manilong), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert load_checkpoint(out / "last.pt")["step"] == 3
+    rows = [r for r in (out / "metrics.csv").read_text().splitlines() if r.startswith("3,train,loss")]
+    assert len(rows) == 1, "only rank 0 logs"

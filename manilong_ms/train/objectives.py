@@ -79,10 +79,11 @@ def frame_clouds(
     return Clouds(PointBatch.from_list(clouds), kept, tcp, action)
 
 
-def previous_collision(data: TrainingData, index: torch.Tensor) -> torch.Tensor:
-    """The collision flag the robot last moved with at each frame (True before the first action)."""
-    step = data.frames["step"][index]
-    earlier = data.frames["collision"][(index - 1).clamp(min=0)]
+def previous_collision(frames: TensorDict, index: torch.Tensor) -> torch.Tensor:
+    """The collision flag the robot last moved with at each of ``frames``' rows ``index`` (True before the first
+    action of a demo)."""
+    step = frames["step"][index]
+    earlier = frames["collision"][(index - 1).clamp(min=0)]
     return torch.where(step > 0, earlier, torch.ones_like(earlier))
 
 
@@ -121,8 +122,8 @@ class RegionObjective(Objective):
         rows = data.pairs[pairs]
         a = rows["frame_a"]
         motion = augmentation(self.augment, len(a), generator)
-        cur = frame_clouds(data.frames[a], previous_collision(data, a), motion, self.points, device)
-        nxt = frame_clouds(data.frames[a + 1], previous_collision(data, a + 1), motion, self.points, device)
+        cur = frame_clouds(data.frames[a], previous_collision(data.frames, a), motion, self.points, device)
+        nxt = frame_clouds(data.frames[a + 1], previous_collision(data.frames, a + 1), motion, self.points, device)
         phase = data.frames["phase"][a]
         target = rows["region_a"][:, : self.points].reshape(-1).float().to(device)
         return dict(
@@ -165,9 +166,9 @@ class MatcherObjective(Objective):
         empty = region_mask.sum(1) == 0
         region_mask[empty, 0] = True  # a frame whose region lies beyond the first points: keep one point
         demo = frame_clouds(
-            data.frames[a], previous_collision(data, a), motion[: len(a)], self.points, device, region_mask
+            data.frames[a], previous_collision(data.frames, a), motion[: len(a)], self.points, device, region_mask
         )
-        live = frame_clouds(data.frames[b], previous_collision(data, b), motion[len(a) :], self.points, device)
+        live = frame_clouds(data.frames[b], previous_collision(data.frames, b), motion[len(a) :], self.points, device)
         pairs_in = []
         region_start, live_start = 0, 0
         for i in range(len(a)):
@@ -230,7 +231,7 @@ class RouterObjective(Objective):
             demo_idx = torch.arange(a - step, a - step + k)
             demo = frame_clouds(
                 data.frames[demo_idx],
-                previous_collision(data, demo_idx),
+                previous_collision(data.frames, demo_idx),
                 motion[i].expand(k, 4, 4),
                 self.points,
                 device,
@@ -238,7 +239,7 @@ class RouterObjective(Objective):
             live_idx = torch.tensor([b])
             live = frame_clouds(
                 data.frames[live_idx],
-                previous_collision(data, live_idx),
+                previous_collision(data.frames, live_idx),
                 motion[len(rows) + i][None],
                 self.points,
                 device,

@@ -202,7 +202,12 @@ def train(cfg: TrainConfig, data: TrainingData | None = None) -> dict:
     if main:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.json", cfg.to_json())
-    data = data or build_training_data(cfg.data, validation_every=cfg.validation_every)
+    if data is None:  # rank 0 builds the tables (once), the other ranks then open them
+        if main:
+            data = build_training_data(cfg.data, validation_every=cfg.validation_every)
+        if world > 1:
+            dist.barrier()
+        data = data or build_training_data(cfg.data, validation_every=cfg.validation_every)
     objective = objective_for(cfg)
     torch.manual_seed(cfg.seed)
     model = objective.build().to(device)

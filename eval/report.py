@@ -1,0 +1,107 @@
+"""Paper-style report over evaluation runs: a markdown table (success mean +- std over seeds per task, averages,
+average rank), the paper's reported numbers beside ours where the task matches, and a bar plot."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+PAPER = {
+    "ManiLong-TakeItemOutOfDrawer-v1": 76.0,
+    "ManiLong-PutItemInDrawer-v1": 65.3,
+    "ManiLong-StackBlocks-v1": 8.0,
+}
+"""ManiLong-Shot's success (%) in the paper (RLBench / CoppeliaSim, a different simulator)"""
+PAPER_MEANS = dict(sh_mean=90.4, lh_mean=30.2)
+
+
+class ReportError(ValueError):
+    """A run folder has no readable results.json."""
+
+
+def load_results(run: Path) -> dict:
+    path = Path(run) / "results.json"
+    if not path.exists():
+        raise ReportError(f"{run} has no results.json (run manilong eval first)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ReportError(f"{path} is not valid JSON: {err}") from err
+
+
+def _cell(task: dict | None) -> str:
+    if not task or task["success_mean"] is None:
+        return "-"
+    return f"{100 * task['success_mean']:.1f} ± {100 * task['success_std']:.1f}"
+
+
+def average_ranks(runs: list[dict], tasks: list[str]) -> list[float]:
+    """Mean over tasks of each run's rank by success (1 = best, ties share the mean rank)."""
+    ranks = np.zeros(len(runs))
+    for task in tasks:
+        scores = np.array([r["tasks"].get(task, {}).get("success_mean") or 0.0 for r in runs])
+        order = (-scores).argsort(kind="stable")
+        rank = np.empty(len(runs))
+        rank[order] = np.arange(1, len(runs) + 1)
+        for value in np.unique(scores):  # ties share their mean rank
+            rank[scores == value] = rank[scores == value].mean()
+        ranks += rank
+    return (ranks / max(len(tasks), 1)).tolist()
+
+
+def render(runs: list[Path], out: Path) -> str:
+    """Writes ``out/report.md`` and ``out/success.png`` for the given run folders; returns the markdown."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    results = [load_results(r) for r in runs]
+    tasks = sorted({t for r in results for t in r["tasks"]})
+    names = [r["policy"] for r in results]
+    ranks = average_ranks(results, tasks)
+    lines = [
+        "# One-shot evaluation",
+        "",
+        f"Protocol: {results[0]['protocol']}; simulator: {results[0]['simulator']}. Success in %, mean ± std over "
+        "seeds. The paper's column is ManiLong-Shot on RLBench (CoppeliaSim), a different simulator and robot.",
+        "",
+        "| task | level | " + " | ".join(names) + " | paper (ManiLong-Shot) |",
+        "|---|---|" + "---|" * len(names) + "---|",
+    ]
+    for task in tasks:
+        level = next(r["tasks"][task]["level"] for r in results if task in r["tasks"])
+        cells = [_cell(r["tasks"].get(task)) for r in results]
+        paper = f"{PAPER[task]:.1f}" if task in PAPER else "-"
+        lines.append(f"| {task} | {level} | " + " | ".join(cells) + f" | {paper} |")
+    for key in ("sh_mean", "lh_mean"):
+        vals = [r["summary"][key] for r in results]
+        cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
+        lines.append(f"| **{key.replace('_', ' ')}** | | " + " | ".join(cells) + f" | {PAPER_MEANS[key]:.1f} |")
+    lines.append("| **average rank** | | " + " | ".join(f"{r:.2f}" for r in ranks) + " | |")
+    lines += [
+        "",
+        "Episodes per run: "
+        + ", ".join(f"{n} {r['summary']['episodes']}" for n, r in zip(names, results, strict=True)),
+    ]
+    fig, ax = plt.subplots(figsize=(max(4, 1.6 * len(tasks)), 3.2))
+    width = 0.8 / len(results)
+    for i, r in enumerate(results):
+        means = [100 * (r["tasks"].get(t, {}).get("success_mean") or 0) for t in tasks]
+        stds = [100 * (r["tasks"].get(t, {}).get("success_std") or 0) for t in tasks]
+        ax.bar(np.arange(len(tasks)) + i * width, means, width, yerr=stds, capsize=3, label=names[i])
+    ax.set_xticks(np.arange(len(tasks)) + width * (len(results) - 1) / 2)
+    ax.set_xticklabels([t.replace("ManiLong-", "").replace("-v1", "") for t in tasks], rotation=20, fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "success.png", dpi=120)
+    plt.close(fig)
+    lines += ["", "![success per task](success.png)", ""]
+    text = "\n".join(lines)
+    (out / "report.md").write_text(text)
+    return text

@@ -1,0 +1,276 @@
+"""One-shot evaluation: episodes of a policy imitating one demonstration, on new layouts, in a pool of CPU workers.
+
+Protocol (the paper's, configurable): per task ``seeds`` x ``trials`` episodes; episode (s, t) uses the layout seed
+``episode_seed("eval", s * trials + t)``, disjoint from the demonstration's (``oneshot`` split) and from the
+training data; the demonstration's variation is kept; at most ``budget`` decisions (25 SH, 50 LH). Each decision:
+observe (point cloud, never the segmentation), act, plan to the pose (collision flag
+from the action; linear Cartesian motion when it is off), follow the plan, set the gripper. A planning failure or
+an exception ends that episode as a failure with its reason; the run goes on. Every finished episode is appended
+to ``episodes.jsonl`` at once, so a rerun skips it; ``results.json`` is rewritten from that file.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import imageio
+import numpy as np
+import sapien
+from tqdm import tqdm
+
+import manilong_ms
+from manilong_ms.cache import atomic_write_text
+from manilong_ms.datasets import episode_seed
+
+DEFAULT_BUDGET = {"SH": 25, "LH": 50}
+MOVE_TOLERANCE = 0.003
+"""targets closer than this (m, and 2 degrees) to the current TCP are not planned for (a gripper-only action)"""
+
+
+@dataclass(frozen=True)
+class Protocol:
+    seeds: int = 5
+    trials: int = 25
+    budget: int = 0
+    """decisions per episode (0: 25 for SH tasks, 50 for LH tasks)"""
+    videos: int = 0
+    """episodes per task (the first trials of seed 0) also written as mp4 to ``out/videos``"""
+
+
+@dataclass
+class EpisodeResult:
+    task: str
+    policy: str
+    seed: int
+    trial: int
+    env_seed: int
+    success: bool
+    decisions: int
+    interactions: int
+    """physical interactions completed: 3 per object grasped and released again, 2 for one still held"""
+    planner_failures: int
+    failure: str = ""
+    seconds: float = 0.0
+    actions: list[dict] = field(default_factory=list)
+
+
+def _near(a: np.ndarray, b: np.ndarray) -> bool:
+    angle = np.degrees(np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1)))
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])) < MOVE_TOLERANCE and angle < 2.0
+
+
+def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, protocol: Protocol) -> EpisodeResult:
+    """One evaluation episode on this process's env; never raises for what happens inside the episode."""
+    from manilong_ms.tasks.registry import get_task
+    from manilong_ms.tasks.solver import GRIPPER_CLOSED_ACTION, GRIPPER_OPEN_ACTION, Executor, SolverFailed
+
+    base = env.unwrapped
+    budget = protocol.budget or DEFAULT_BUDGET[get_task(task).level[:2]]
+    env_seed = episode_seed("eval", seed * protocol.trials + trial)
+    start = time.perf_counter()
+    result = EpisodeResult(task, policy.name, seed, trial, env_seed, False, 0, 0, 0)
+    held, interactions = False, 0
+    try:
+        env.reset(seed=env_seed, options=dict(demo.reset_options))
+        planner.set_obstacles(base.planning_obstacles())
+        executor = Executor(env, planner)
+        policy.reset(demo)
+        for _ in range(budget):
+            obs, _ = base.observe()  # the segmentation never reaches the policy
+            action = policy.act(obs)
+            if action is None:
+                break
+            result.decisions += 1
+            result.actions.append(
+                dict(
+                    pose=np.round(action.pose, 5).tolist(),
+                    gripper_open=action.gripper_open,
+                    collision=action.collision,
+                    demo_step=action.demo_step,
+                )
+            )
+            if not np.all(np.isfinite(action.pose)):
+                raise SolverFailed(f"decision {result.decisions}: the policy returned a non-finite pose")
+            if not _near(action.pose, obs.tcp_pose):
+                executor.move(
+                    sapien.Pose(action.pose),
+                    collision=action.collision,
+                    linear=not action.collision,
+                    label=f"decision_{result.decisions}",
+                )
+            if action.gripper_open != (executor.gripper > 0):
+                executor.set_gripper(
+                    GRIPPER_OPEN_ACTION if action.gripper_open else GRIPPER_CLOSED_ACTION,
+                    label=f"gripper_{result.decisions}",
+                )
+                holding = bool(base.agent.grasped(list(base.graspable_objects().values())).any())
+                if held and not holding:
+                    interactions += 3
+                held = holding
+            if bool(base.evaluate()["success"][0]):
+                break
+    except SolverFailed as err:
+        result.planner_failures += 1
+        result.failure = f"planner: {err}"
+    except Exception as err:  # an episode's crash is its failure, not the run's
+        result.failure = f"{type(err).__name__}: {err} | {traceback.format_exc(limit=3).splitlines()[-2].strip()}"
+    try:
+        result.success = bool(base.evaluate()["success"][0])
+    except Exception as err:
+        result.failure = result.failure or f"evaluate: {err}"
+    result.interactions = interactions + (2 if held else 0)
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+# ------------------------------------------------------------------------------------------------ workers
+_WORKER: dict = {}
+
+
+def _init_worker(make_policy: Callable[[], object], threads: int) -> None:
+    import torch
+
+    import manilong_ms.tasks  # noqa: F401
+
+    torch.set_num_threads(threads)
+    _WORKER["policy"] = make_policy()
+
+
+class _Frames(gym.Wrapper):
+    """Keeps every ``every``-th rendered frame of the steps taken through it."""
+
+    def __init__(self, env: gym.Env, every: int = 4):
+        super().__init__(env)
+        self.every, self.count, self.frames = every, 0, []
+
+    def step(self, action):
+        out = self.env.step(action)
+        self.count += 1
+        if self.count % self.every == 0:
+            self.frames.append(self.env.render()[0].cpu().numpy())
+        return out
+
+
+def _episode_job(task: str, demo_path: str, seed: int, trial: int, protocol: Protocol, video_dir: str) -> dict:
+    from manilong_ms.datasets import env_and_planner
+    from manilong_ms.demos import load_demo
+
+    video = seed == 0 and trial < protocol.videos
+    env, planner = env_and_planner(task, video=video)
+    if video:
+        env = _Frames(env)
+    key = ("demo", demo_path)
+    if key not in _WORKER:
+        _WORKER[key] = load_demo(Path(demo_path))
+    result = run_episode(env, planner, _WORKER["policy"], _WORKER[key], task, seed, trial, protocol)
+    if video and env.frames:
+        path = Path(video_dir) / f"{task}_seed{seed}_trial{trial}_{'success' if result.success else 'failure'}.mp4"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(path, env.frames, fps=20)
+    return asdict(result)
+
+
+def finished(out: Path) -> dict[tuple[str, int, int], dict]:
+    """Episodes already in ``out/episodes.jsonl``, by (task, seed, trial)."""
+    path = out / "episodes.jsonl"
+    if not path.exists():
+        return {}
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return {(r["task"], r["seed"], r["trial"]): r for r in rows}
+
+
+def evaluate_policy(
+    policy_name: str,
+    make_policy: Callable[[], object],
+    demos: dict[str, Path],
+    out: Path,
+    protocol: Protocol = Protocol(),
+    workers: int = 1,
+    config: dict | None = None,
+) -> dict:
+    """Runs every missing episode of ``demos`` (task -> its one demonstration) and writes ``out/results.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    done = finished(out)
+    jobs = [
+        (task, str(path), s, t)
+        for task, path in demos.items()
+        for s in range(protocol.seeds)
+        for t in range(protocol.trials)
+        if (task, s, t) not in done
+    ]
+    threads = max(1, 2 // max(workers, 1))
+    ctx = mp.get_context("spawn")
+    with (
+        open(out / "episodes.jsonl", "a") as log,
+        ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(make_policy, threads)
+        ) as pool,
+    ):
+        futures = [pool.submit(_episode_job, *job, protocol, str(out / "videos")) for job in jobs]
+        for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
+            row = fut.result()
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+    results = summarize(policy_name, list(finished(out).values()), demos, protocol, config or {})
+    atomic_write_text(out / "results.json", json.dumps(results, indent=2))
+    return results
+
+
+def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: Protocol, config: dict) -> dict:
+    """The ``results.json`` document from per-episode rows."""
+    import mani_skill
+    import torch
+
+    from manilong_ms.tasks.registry import get_task
+
+    tasks = {}
+    for task in sorted(demos):
+        mine = [r for r in rows if r["task"] == task]
+        per_seed = []
+        for s in range(protocol.seeds):
+            seed_rows = [r for r in mine if r["seed"] == s]
+            if seed_rows:
+                per_seed.append(float(np.mean([r["success"] for r in seed_rows])))
+        info = get_task(task).info()
+        tasks[task] = dict(
+            level=info.level,
+            num_interactions=info.num_interactions,
+            episodes=len(mine),
+            success_mean=float(np.mean(per_seed)) if per_seed else None,
+            success_std=float(np.std(per_seed)) if per_seed else None,
+            per_seed=per_seed,
+            interactions_mean=float(np.mean([min(r["interactions"], info.num_interactions) for r in mine]))
+            if mine
+            else None,
+            planner_failures=int(sum(r["planner_failures"] for r in mine)),
+            failures=sorted({r["failure"].split(":")[0] for r in mine if r["failure"]}),
+            demo=str(demos[task]),
+        )
+
+    def mean_of(keep) -> float | None:
+        vals = [t["success_mean"] for t in tasks.values() if keep(t) and t["success_mean"] is not None]
+        return float(np.mean(vals)) if vals else None
+
+    levels = sorted({t["level"] for t in tasks.values()})
+    return dict(
+        policy=policy,
+        protocol=asdict(protocol),
+        config=config,
+        versions=dict(manilong_ms=manilong_ms.__version__, mani_skill=mani_skill.__version__, torch=torch.__version__),
+        simulator="ManiSkill3 / SAPIEN physx_cpu",
+        tasks=tasks,
+        summary=dict(
+            sh_mean=mean_of(lambda t: t["level"] == "SH"),
+            lh_mean=mean_of(lambda t: t["level"].startswith("LH")),
+            levels={lv: mean_of(lambda t, lv=lv: t["level"] == lv) for lv in levels},
+            episodes=len(rows),
+        ),
+    )

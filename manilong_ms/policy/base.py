@@ -1,0 +1,64 @@
+"""The policy interface every method and baseline implements: one demonstration in (``reset``), actions out (``act``).
+
+A policy sees an ``Observation`` per decision (fused point cloud, joint positions, TCP pose, gripper opening) and
+never the object segmentation.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from manilong_ms.demos import Demo
+from manilong_ms.observation import Observation
+from manilong_ms.train.data import demo_frames
+
+
+@dataclass
+class Action:
+    """Target TCP pose (world frame), gripper command after the motion, and whether to plan around the scene."""
+
+    pose: np.ndarray  # (4, 4)
+    gripper_open: bool
+    collision: bool
+    demo_step: int | None = None
+    """the demo decision frame the action was derived from (diagnostics)"""
+
+
+class Policy(ABC):
+    name: str = "policy"
+
+    @abstractmethod
+    def reset(self, demo: Demo) -> None:
+        """Takes the one demonstration of the task to imitate."""
+
+    @abstractmethod
+    def act(self, obs: Observation) -> Action | None:
+        """The next action, or None when the policy considers the task done."""
+
+
+def demo_table(demo: Demo) -> TensorDict:
+    """The demo's decision frames as one table (the same rows the training tables hold)."""
+    rows = demo_frames(demo, 0, 0, validation=False)
+    return TensorDict({k: torch.from_numpy(v) for k, v in rows.items()}, batch_size=[len(rows["step"])])
+
+
+def observation_row(obs: Observation, gripper_open: bool, points: int) -> TensorDict:
+    """A live observation as a one-row table with the columns ``frame_clouds`` reads."""
+    xyz = torch.from_numpy(np.asarray(obs.xyz[:points], dtype=np.float32))
+    tcp = torch.from_numpy(np.asarray(obs.tcp_pose, dtype=np.float32))
+    return TensorDict(
+        dict(
+            xyz=xyz[None],
+            rgb=torch.from_numpy(np.asarray(obs.rgb[:points], dtype=np.uint8))[None],
+            tcp=tcp[None],
+            action=tcp[None],
+            gripper_open=torch.tensor([float(gripper_open)]),
+            qpos=torch.from_numpy(np.asarray(obs.qpos, dtype=np.float32))[None],
+        ),
+        batch_size=[1],
+    )

@@ -1,0 +1,102 @@
+"""The ManiLong-Shot policy: decompose the demo, predict every decision frame's invariant region once, then per live
+decision route to a demo step, match its region in the live cloud, and regress the pose by weighted Procrustes.
+
+The demo's decision frames are its macro-steps. Phases come from the rule decomposer (or the VLM one); they decide
+which region head runs (pre-contact and grasping: the contact head; post-contact: the positioning network).
+Gripper command and collision flag are copied from the routed demo step; routing to the demo's last frame (after
+its last action) means done.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from manilong_ms.demos import Demo
+from manilong_ms.models.routing import robot_state
+from manilong_ms.observation import Observation
+from manilong_ms.policy.base import Action, Policy, demo_table, observation_row
+from manilong_ms.train.checkpoint import default_run, load_model
+from manilong_ms.train.data import PHASES
+from manilong_ms.train.objectives import frame_clouds, previous_collision
+
+MIN_REGION_POINTS = 16
+"""a predicted region smaller than this is replaced by the region head's most probable points"""
+
+
+def _identity(n: int) -> torch.Tensor:
+    return torch.eye(4, dtype=torch.float64).repeat(n, 1, 1)
+
+
+class ManiLongShotPolicy(Policy):
+    name = "manilong"
+
+    def __init__(
+        self,
+        region: Path | None = None,
+        matcher: Path | None = None,
+        router: Path | None = None,
+        positioning: bool = True,
+        device: str = "cpu",
+    ):
+        self.device = torch.device(device)
+        self.positioning = positioning
+        _, self.region_net, region_cfg = load_model(region or default_run("region"), device)
+        _, self.matcher_net, matcher_cfg = load_model(matcher or default_run("matcher"), device)
+        _, self.router_net, router_cfg = load_model(router or default_run("router"), device)
+        self.points = dict(region=region_cfg["points"], matcher=matcher_cfg["points"], router=router_cfg["points"])
+        if not positioning:
+            self.name = "manilong-no-positioning"
+
+    def _clouds(self, index: torch.Tensor, points: int, masks=None):
+        collision = previous_collision(self.demo, index)
+        return frame_clouds(self.demo[index], collision, _identity(len(index)), points, self.device, masks)
+
+    @torch.no_grad()
+    def reset(self, demo: Demo) -> None:
+        self.demo = demo_table(demo)
+        k = len(self.demo)
+        self.steps = k
+        cur = torch.arange(k - 1)
+        post = (self.demo["phase"][cur] == PHASES.index("post-contact")) & self.positioning
+        p = self.points["region"]
+        out = self.region_net(self._clouds(cur, p).points, self._clouds(cur + 1, p).points, post.to(self.device))
+        prob = out.probabilities().view(k - 1, p).cpu()
+        masks = prob > 0.5
+        top = prob.topk(MIN_REGION_POINTS, dim=1).indices
+        small = masks.sum(1) < MIN_REGION_POINTS
+        masks[small] = masks[small].scatter(1, top[small], True)
+        self.regions = masks
+        route_points = self.points["router"]
+        all_frames = torch.arange(k)
+        self.route_demo = self._clouds(all_frames, route_points).points
+        self.route_state = robot_state(self.demo["qpos"], self.demo["step"]).to(self.device)
+        self.decision, self.gripper_open, self.last_collision = 0, True, True
+
+    @torch.no_grad()
+    def act(self, obs: Observation) -> Action | None:
+        if not isinstance(obs, Observation):
+            raise TypeError(f"{self.name} acts on an Observation, got {type(obs).__name__}")
+        live_rows = {name: observation_row(obs, self.gripper_open, self.points[name]) for name in ("router", "matcher")}
+        collision = torch.tensor([self.last_collision])
+        live_route = frame_clouds(live_rows["router"], collision, _identity(1), self.points["router"], self.device)
+        state = robot_state(live_rows["router"]["qpos"], torch.tensor([self.decision])).to(self.device)
+        logits = self.router_net(self.route_demo, self.route_state, live_route.points, state)[0]
+        k = int(logits.argmax())
+        self.decision += 1
+        if k >= self.steps - 1:
+            return None
+        pm = self.points["matcher"]
+        region = self._clouds(torch.tensor([k]), pm, self.regions[k : k + 1, :pm])
+        live = frame_clouds(live_rows["matcher"], collision, _identity(1), pm, self.device)
+        match = self.matcher_net(region.points, live.points)
+        pose = match.pose(self.demo["action"][k : k + 1].float().to(self.device))
+        action = Action(
+            pose=pose.transform[0].double().cpu().numpy(),
+            gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
+            collision=bool(self.demo["collision"][k]),
+            demo_step=k,
+        )
+        self.gripper_open, self.last_collision = action.gripper_open, action.collision
+        return action

@@ -1,0 +1,27 @@
+"""The ``replay`` baseline: the demo's decision-frame actions replayed open loop, in order (a floor)."""
+
+from __future__ import annotations
+
+from manilong_ms.demos import Demo
+from manilong_ms.observation import Observation
+from manilong_ms.policy.base import Action, Policy, demo_table
+
+
+class ReplayPolicy(Policy):
+    name = "replay"
+
+    def reset(self, demo: Demo) -> None:
+        self.demo = demo_table(demo)
+        self.decision = 0
+
+    def act(self, obs: Observation) -> Action | None:
+        k = self.decision
+        if k >= len(self.demo) - 1:
+            return None
+        self.decision += 1
+        return Action(
+            pose=self.demo["action"][k].double().numpy(),
+            gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
+            collision=bool(self.demo["collision"][k]),
+            demo_step=k,
+        )

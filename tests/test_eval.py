@@ -1,0 +1,150 @@
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from manilong_ms.cli import generate
+from manilong_ms.datasets import env_and_planner
+from manilong_ms.demos import load_demo
+from manilong_ms.eval.report import ReportError, average_ranks, render
+from manilong_ms.eval.rollout import EpisodeResult, Protocol, evaluate_policy, run_episode, summarize
+from manilong_ms.observation import Observation
+from manilong_ms.policy.base import Action, Policy
+from manilong_ms.policy.replay import ReplayPolicy
+
+TASK = "ManiLong-OpenDrawer-v1"
+
+
+@pytest.fixture(scope="module")
+def demo_path(tmp_path_factory):
+    out = tmp_path_factory.mktemp("oneshot")
+    generate(TASK, num_demos=1, split="oneshot", out=out)
+    return out / TASK / "oneshot" / "episode_000000.h5"
+
+
+class GarbagePolicy(Policy):
+    """Asks for poses far out of reach, then NaN."""
+
+    name = "garbage"
+
+    def reset(self, demo):
+        self.calls = 0
+
+    def act(self, obs):
+        self.calls += 1
+        pose = np.eye(4)
+        pose[:3, 3] = [5.0, 5.0, 5.0] if self.calls == 1 else np.nan
+        return Action(pose, gripper_open=True, collision=True)
+
+
+class SpyPolicy(ReplayPolicy):
+    name = "spy"
+
+    def reset(self, demo):
+        super().reset(demo)
+        self.seen = []
+
+    def act(self, obs):
+        self.seen.append(obs)
+        return super().act(obs)
+
+
+@pytest.mark.slow
+def test_garbage_poses_fail_the_episode_without_crashing_the_run(demo_path):
+    env, planner = env_and_planner(TASK, video=False)
+    demo = load_demo(demo_path)
+    protocol = Protocol(seeds=1, trials=2, budget=3)
+    bad = run_episode(env, planner, GarbagePolicy(), demo, TASK, 0, 0, protocol)
+    assert not bad.success and bad.planner_failures == 1 and bad.failure.startswith("planner:")
+    # the same env goes on to the next episode
+    good = run_episode(env, planner, ReplayPolicy(), demo, TASK, 0, 1, protocol)
+    assert good.decisions == 3 and good.failure == ""
+
+
+@pytest.mark.slow
+def test_the_policy_sees_observations_without_segmentation_and_seeds_reproduce(demo_path):
+    env, planner = env_and_planner(TASK, video=False)
+    demo = load_demo(demo_path)
+    protocol = Protocol(seeds=1, trials=1, budget=2)
+    spy = SpyPolicy()
+    first = run_episode(env, planner, spy, demo, TASK, 0, 0, protocol)
+    assert spy.seen and all(type(o) is Observation for o in spy.seen)
+    assert not any("seg" in f.name or "id" in f.name for f in dataclasses.fields(Observation))
+    xyz = spy.seen[0].xyz.copy()
+    again = run_episode(env, planner, spy, demo, TASK, 0, 0, protocol)
+    np.testing.assert_allclose(spy.seen[0].xyz, xyz, atol=2e-3)  # same seed, same layout
+    assert first.env_seed == again.env_seed and first.success == again.success
+    other = run_episode(env, planner, spy, demo, TASK, 1, 0, protocol)
+    assert other.env_seed != first.env_seed
+
+
+@pytest.mark.slow
+def test_results_schema_and_resume(demo_path, tmp_path):
+    protocol = Protocol(seeds=2, trials=1, budget=2)
+    demos = {TASK: demo_path}
+    results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1)
+    row = results["tasks"][TASK]
+    assert set(row) >= {"success_mean", "success_std", "per_seed", "interactions_mean", "planner_failures"}
+    assert len(row["per_seed"]) == 2 and row["episodes"] == 2
+    assert results["summary"]["sh_mean"] == row["success_mean"] and results["summary"]["lh_mean"] is None
+    assert results["protocol"] == dict(seeds=2, trials=1, budget=2, videos=0) and "mani_skill" in results["versions"]
+    lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+    again = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1)
+    assert (tmp_path / "episodes.jsonl").read_text().splitlines() == lines, "finished episodes are not rerun"
+    assert again["tasks"] == results["tasks"]
+    assert json.loads((tmp_path / "results.json").read_text())["policy"] == "replay"
+
+
+def _fake_results(policy: str, rates: dict[str, list[bool]], tmp_path):
+    rows = [
+        dataclasses.asdict(EpisodeResult(task, policy, s, 0, s, ok, 5, 3 * ok, 0))
+        for task, oks in rates.items()
+        for s, ok in enumerate(oks)
+    ]
+    demos = {task: tmp_path / "demo.h5" for task in rates}
+    out = tmp_path / policy
+    out.mkdir()
+    (out / "results.json").write_text(json.dumps(summarize(policy, rows, demos, Protocol(seeds=2, trials=1), {})))
+    return out
+
+
+def test_report_renders_a_table_with_ranks_and_the_paper_column(tmp_path):
+    tasks = ["ManiLong-StackBlocks-v1", "ManiLong-OpenDrawer-v1"]
+    a = _fake_results("manilong", {tasks[0]: [True, False], tasks[1]: [True, True]}, tmp_path)
+    b = _fake_results("replay", {tasks[0]: [False, False], tasks[1]: [True, False]}, tmp_path)
+    text = render([a, b], tmp_path / "report")
+    assert "| ManiLong-StackBlocks-v1 | LH-3 | 50.0 ± 50.0 | 0.0 ± 0.0 | 8.0 |" in text
+    assert "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | - |" in text
+    assert "| **average rank** | | 1.00 | 2.00 | |" in text
+    assert (tmp_path / "report" / "success.png").stat().st_size > 1000
+    with pytest.raises(ReportError, match="no results.json"):
+        render([tmp_path / "nothing"], tmp_path / "r")
+
+
+def test_average_rank_shares_ties():
+    runs = [dict(tasks={"t": dict(success_mean=0.5)}), dict(tasks={"t": dict(success_mean=0.5)})]
+    assert average_ranks(runs, ["t"]) == [1.5, 1.5]
+
+
+@pytest.mark.slow
+def test_manilong_policy_with_the_default_checkpoints_gives_proper_poses(demo_path):
+    from manilong_ms.policy.manilong import MIN_REGION_POINTS, ManiLongShotPolicy
+
+    env, planner = env_and_planner(TASK, video=False)
+    demo = load_demo(demo_path)
+    policy = ManiLongShotPolicy()
+    policy.reset(demo)
+    assert policy.regions.shape[0] == len(demo.decisions) - 1
+    assert bool((policy.regions.sum(1) >= MIN_REGION_POINTS).all())
+    env.reset(seed=123, options=demo.reset_options)
+    obs, _ = env.unwrapped.observe()
+    action = policy.act(obs)
+    assert action is not None and 0 <= action.demo_step < len(demo.decisions) - 1
+    R = action.pose[:3, :3]
+    assert np.all(np.isfinite(action.pose)) and np.allclose(R @ R.T, np.eye(3), atol=1e-4)
+    assert np.linalg.det(R) > 0 and np.abs(action.pose[:3, 3]).max() < 2.0
+    with pytest.raises(TypeError, match="Observation"):
+        policy.act((obs, None))
+    result = run_episode(env, planner, policy, demo, TASK, 0, 0, Protocol(seeds=1, trials=1, budget=3))
+    assert result.decisions >= 1 and "Error" not in result.failure, result.failure
