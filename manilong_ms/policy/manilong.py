@@ -3,8 +3,10 @@ decision route to a demo step, match its region in the live cloud, and regress t
 
 The demo's decision frames are its macro-steps. Phases come from the rule decomposer (or the VLM one); they decide
 which region head runs (pre-contact and grasping: the contact head; post-contact: the positioning network).
-Gripper command and collision flag are copied from the routed demo step; routing to the demo's last frame (after
-its last action) means done.
+Gripper command and collision flag are copied from the routed demo step. Routing chooses among the frames that
+have an action (the demo's last frame is left out): the policy never declares itself done, the episode ends on
+success, on its decision budget or on a planning failure. (With the last frame included, the SH-trained router
+sent unseen long-horizon demos there at their first decisions.)
 """
 
 from __future__ import annotations
@@ -75,7 +77,7 @@ class ManiLongShotPolicy(Policy):
         self.decision, self.gripper_open, self.last_collision = 0, True, True
 
     @torch.no_grad()
-    def act(self, obs: Observation) -> Action | None:
+    def act(self, obs: Observation) -> Action:
         if not isinstance(obs, Observation):
             raise TypeError(f"{self.name} acts on an Observation, got {type(obs).__name__}")
         live_rows = {name: observation_row(obs, self.gripper_open, self.points[name]) for name in ("router", "matcher")}
@@ -83,10 +85,8 @@ class ManiLongShotPolicy(Policy):
         live_route = frame_clouds(live_rows["router"], collision, _identity(1), self.points["router"], self.device)
         state = robot_state(live_rows["router"]["qpos"], torch.tensor([self.decision])).to(self.device)
         logits = self.router_net(self.route_demo, self.route_state, live_route.points, state)[0]
-        k = int(logits.argmax())
+        k = int(logits[: self.steps - 1].argmax())
         self.decision += 1
-        if k >= self.steps - 1:
-            return None
         pm = self.points["matcher"]
         region = self._clouds(torch.tensor([k]), pm, self.regions[k : k + 1, :pm])
         live = frame_clouds(live_rows["matcher"], collision, _identity(1), pm, self.device)
