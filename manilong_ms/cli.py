@@ -118,6 +118,7 @@ def decompose(
     MANILONG_VLM_MODEL and OPENAI_API_KEY; with --vlm-fallback a failed VLM answer falls back to the rules."""
     from manilong_ms.decompose import boundary_scores, decompose_rules
     from manilong_ms.demos import DemoError, load_demo
+    from manilong_ms.train.data import demo_signals
     from manilong_ms.visualize import plot_timeline
     from manilong_ms.vlm import VLMConfig, decompose_vlm
 
@@ -127,7 +128,7 @@ def decompose(
     records, hits, n_pred, n_true = [], 0, 0, 0
     for f in files:
         d = load_demo(f)
-        signals = (d.robot["gripper_command"], d.robot["gripper_opening"][:, 0], d.robot["qvel"][:, :7])
+        signals = demo_signals(d)
         result = (
             decompose_rules(*signals)
             if method == "rules"
@@ -358,6 +359,7 @@ def evaluate(
     workers: int = 1,
     checkpoint: Path | None = None,
     positioning: bool = True,
+    decompose: Literal["rules", "vlm"] = "rules",
     videos: int = 1,
 ) -> None:
     """One-shot evaluation of POLICY on TASKS (or the SUITE's long-horizon tasks), each imitating its one
@@ -385,10 +387,15 @@ def evaluate(
             raise DemoError(f"no one-shot demonstration of {task}: {demos[task]} (manilong generate --split oneshot)")
     if policy == "manilong":
         runs = {n: checkpoint / n for n in NETWORKS} if checkpoint else {}
-        make = partial(ManiLongShotPolicy, **runs, positioning=positioning)
+        make = partial(ManiLongShotPolicy, **runs, positioning=positioning, decompose=decompose)
     else:
         make = ReplayPolicy
-    config = dict(policy=policy, checkpoint=str(checkpoint) if checkpoint else "default", positioning=positioning)
+    config = dict(
+        policy=policy,
+        checkpoint=str(checkpoint) if checkpoint else "default",
+        positioning=positioning,
+        decompose=decompose,
+    )
     results = evaluate_policy(policy, make, demos, out, Protocol(seeds, trials, budget, videos), workers, config)
     for task, row in results["tasks"].items():
         print(

@@ -148,3 +148,32 @@ def test_manilong_policy_with_the_default_checkpoints_gives_proper_poses(demo_pa
         policy.act((obs, None))
     result = run_episode(env, planner, policy, demo, TASK, 0, 0, Protocol(seeds=1, trials=1, budget=3))
     assert result.decisions >= 1 and "Error" not in result.failure, result.failure
+
+
+@pytest.mark.slow
+def test_manilong_policy_takes_its_phases_from_the_vlm_when_asked(demo_path):
+    from test_vlm import FakeEndpoint
+
+    from manilong_ms.decompose import decompose_rules
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+    from manilong_ms.train.data import PHASES, demo_signals
+    from manilong_ms.vlm import VLMConfig
+
+    demo = load_demo(demo_path)
+    rules = decompose_rules(*demo_signals(demo)).phases
+    first_frame = demo.decisions[1]["step"]
+    assert rules[0].stage == "pre-contact" and rules[0].start < first_frame <= rules[0].end
+    # a VLM that ends the approach after one step: frame 1 falls into its grasping phase
+    answer = [dict(stage=p.stage, start=p.start, end=p.end, reason="r") for p in rules]
+    answer[0]["end"], answer[1]["start"] = 1, 2
+    endpoint = FakeEndpoint(answer)
+    try:
+        vlm = ManiLongShotPolicy(decompose="vlm", vlm=VLMConfig(base_url=endpoint.url, model="m", timeout=10))
+        vlm.reset(demo)
+    finally:
+        endpoint.close()
+    ruled = ManiLongShotPolicy()
+    ruled.reset(demo)
+    assert vlm.name == "manilong-vlm" and len(endpoint.requests) == 1
+    assert int(ruled.demo["phase"][1]) == PHASES.index("pre-contact")
+    assert int(vlm.demo["phase"][1]) == PHASES.index("grasping")

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from manilong_ms.decompose import Phase
 from manilong_ms.demos import Demo
 from manilong_ms.observation import Observation
 from manilong_ms.train.data import demo_frames
@@ -41,9 +42,9 @@ class Policy(ABC):
         """The next action, or None when the policy considers the task done."""
 
 
-def demo_table(demo: Demo) -> TensorDict:
+def demo_table(demo: Demo, phases: list[Phase] | None = None) -> TensorDict:
     """The demo's decision frames as one table (the same rows the training tables hold)."""
-    rows = demo_frames(demo, 0, 0, validation=False)
+    rows = demo_frames(demo, 0, 0, validation=False, phases=phases)
     return TensorDict({k: torch.from_numpy(v) for k, v in rows.items()}, batch_size=[len(rows["step"])])
 
 

@@ -1,7 +1,8 @@
 """The ManiLong-Shot policy: decompose the demo, predict every decision frame's invariant region once, then per live
 decision route to a demo step, match its region in the live cloud, and regress the pose by weighted Procrustes.
 
-The demo's decision frames are its macro-steps. Phases come from the rule decomposer (or the VLM one); they decide
+The demo's decision frames are its macro-steps. Phases come from the rule decomposer (or, with
+``decompose="vlm"``, from the VLM through ``manilong_ms.vlm``, configured by its environment variables); they decide
 which region head runs (pre-contact and grasping: the contact head; post-contact: the positioning network).
 Gripper command and collision flag are copied from the routed demo step. Routing chooses among the frames that
 have an action (the demo's last frame is left out): the policy never declares itself done, the episode ends on
@@ -12,6 +13,7 @@ sent unseen long-horizon demos there at their first decisions.)
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import torch
 
@@ -20,8 +22,9 @@ from manilong_ms.models.routing import robot_state
 from manilong_ms.observation import Observation
 from manilong_ms.policy.base import Action, Policy, demo_table, observation_row
 from manilong_ms.train.checkpoint import default_run, load_model
-from manilong_ms.train.data import PHASES
+from manilong_ms.train.data import PHASES, demo_signals
 from manilong_ms.train.objectives import frame_clouds, previous_collision
+from manilong_ms.vlm import VLMConfig, decompose_vlm
 
 MIN_REGION_POINTS = 16
 """a predicted region smaller than this is replaced by the region head's most probable points"""
@@ -40,16 +43,20 @@ class ManiLongShotPolicy(Policy):
         matcher: Path | None = None,
         router: Path | None = None,
         positioning: bool = True,
+        decompose: Literal["rules", "vlm"] = "rules",
+        vlm: VLMConfig | None = None,
         device: str = "cpu",
     ):
         self.device = torch.device(device)
-        self.positioning = positioning
+        self.positioning, self.decompose, self.vlm = positioning, decompose, vlm or VLMConfig()
         _, self.region_net, region_cfg = load_model(region or default_run("region"), device)
         _, self.matcher_net, matcher_cfg = load_model(matcher or default_run("matcher"), device)
         _, self.router_net, router_cfg = load_model(router or default_run("router"), device)
         self.points = dict(region=region_cfg["points"], matcher=matcher_cfg["points"], router=router_cfg["points"])
         if not positioning:
-            self.name = "manilong-no-positioning"
+            self.name += "-no-positioning"
+        if decompose == "vlm":
+            self.name += "-vlm"
 
     def _clouds(self, index: torch.Tensor, points: int, masks=None):
         collision = previous_collision(self.demo, index)
@@ -57,7 +64,8 @@ class ManiLongShotPolicy(Policy):
 
     @torch.no_grad()
     def reset(self, demo: Demo) -> None:
-        self.demo = demo_table(demo)
+        phases = decompose_vlm(*demo_signals(demo), self.vlm).phases if self.decompose == "vlm" else None
+        self.demo = demo_table(demo, phases)
         k = len(self.demo)
         self.steps = k
         cur = torch.arange(k - 1)

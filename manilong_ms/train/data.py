@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.datasets import MANIFEST, file_sha256
-from manilong_ms.decompose import decompose_rules
+from manilong_ms.decompose import Phase, decompose_rules
 from manilong_ms.demos import Demo, load_demo
 from manilong_ms.geometry import pose_matrix
 from manilong_ms.labels import LabelError, label_pair
@@ -49,9 +49,13 @@ class TrainingDataError(ValueError):
     """The dataset folder cannot be turned into training data, or built data is missing or stale."""
 
 
-def _phase_of_steps(demo: Demo, steps: list[int]) -> list[int]:
+def demo_signals(demo: Demo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The decomposers' inputs: gripper command, gripper opening and arm joint velocities per control step."""
     robot = demo.robot
-    phases = decompose_rules(robot["gripper_command"], robot["gripper_opening"][:, 0], robot["qvel"][:, :7]).phases
+    return robot["gripper_command"], robot["gripper_opening"][:, 0], robot["qvel"][:, :7]
+
+
+def _phase_of_steps(phases: list[Phase], steps: list[int]) -> list[int]:
     out = []
     for s in steps:
         phase = next((p for p in phases if p.start <= s <= p.end), phases[-1])
@@ -59,8 +63,11 @@ def _phase_of_steps(demo: Demo, steps: list[int]) -> list[int]:
     return out
 
 
-def demo_frames(demo: Demo, demo_index: int, task_index: int, validation: bool) -> dict[str, np.ndarray]:
-    """One row per decision frame of ``demo``: cloud, robot state, poses and flags (numpy, stacked)."""
+def demo_frames(
+    demo: Demo, demo_index: int, task_index: int, validation: bool, phases: list[Phase] | None = None
+) -> dict[str, np.ndarray]:
+    """One row per decision frame of ``demo``: cloud, robot state, poses and flags (numpy, stacked); the phase of
+    each frame from ``phases`` (default: the rule decomposer's)."""
     if "xyz" not in demo.decisions[0]:
         raise TrainingDataError(f"{demo.task_id} seed {demo.seed}: the demo was generated without point clouds")
     steps = [f["step"] for f in demo.decisions]
@@ -81,7 +88,7 @@ def demo_frames(demo: Demo, demo_index: int, task_index: int, validation: bool) 
         collision=np.asarray([f["collision"] for f in demo.decisions], dtype=bool),
         step=np.arange(k, dtype=np.int64),
         num_steps=np.full(k, k, dtype=np.int64),
-        phase=np.asarray(_phase_of_steps(demo, steps), dtype=np.int64),
+        phase=np.asarray(_phase_of_steps(phases or decompose_rules(*demo_signals(demo)).phases, steps), np.int64),
         demo=np.full(k, demo_index, dtype=np.int64),
         task=np.full(k, task_index, dtype=np.int64),
         validation=np.full(k, validation, dtype=bool),
