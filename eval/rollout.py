@@ -195,8 +195,10 @@ def evaluate_policy(
     protocol: Protocol = Protocol(),
     workers: int = 1,
     config: dict | None = None,
+    wandb_mode: str = "offline",
 ) -> dict:
-    """Runs every missing episode of ``demos`` (task -> its one demonstration) and writes ``out/results.json``."""
+    """Runs every missing episode of ``demos`` (task -> its one demonstration), writes ``out/results.json`` and
+    logs the per-task success, a table and the videos to wandb (``wandb_mode``: offline, online or disabled)."""
     out.mkdir(parents=True, exist_ok=True)
     done = finished(out)
     jobs = [
@@ -221,7 +223,31 @@ def evaluate_policy(
             log.flush()
     results = summarize(policy_name, list(finished(out).values()), demos, protocol, config or {})
     atomic_write_text(out / "results.json", json.dumps(results, indent=2))
+    if wandb_mode != "disabled":
+        log_to_wandb(results, out, wandb_mode)
     return results
+
+
+def log_to_wandb(results: dict, out: Path, mode: str, project: str = "manilong-ms") -> None:
+    """One wandb run per evaluation folder: per-task success, the results table, the episode videos."""
+    import wandb
+
+    run = wandb.init(
+        project=project,
+        mode=mode,
+        dir=str(out),
+        name=f"eval-{results['policy']}",
+        job_type="eval",
+        config=dict(protocol=results["protocol"], **results["config"]),
+    )
+    rows = [[t, r["level"], r["success_mean"], r["success_std"], r["episodes"]] for t, r in results["tasks"].items()]
+    run.log(
+        {f"success/{t}": r["success_mean"] for t, r in results["tasks"].items()}
+        | dict(results=wandb.Table(columns=["task", "level", "success_mean", "success_std", "episodes"], data=rows))
+        | {f"video/{v.stem}": wandb.Video(str(v), format="mp4") for v in sorted((out / "videos").glob("*.mp4"))}
+    )
+    run.summary.update({k: v for k, v in results["summary"].items() if not isinstance(v, dict)})
+    run.finish()
 
 
 def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: Protocol, config: dict) -> dict:

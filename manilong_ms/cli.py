@@ -361,6 +361,7 @@ def evaluate(
     positioning: bool = True,
     decompose: Literal["rules", "vlm"] = "rules",
     videos: int = 1,
+    wandb_mode: Literal["offline", "online", "disabled"] = "offline",
 ) -> None:
     """One-shot evaluation of POLICY on TASKS (or the SUITE's long-horizon tasks), each imitating its one
     demonstration DATA/<task>/oneshot/episode_000000.h5, SEEDS x TRIALS new layouts, at most BUDGET decisions
@@ -396,7 +397,8 @@ def evaluate(
         positioning=positioning,
         decompose=decompose,
     )
-    results = evaluate_policy(policy, make, demos, out, Protocol(seeds, trials, budget, videos), workers, config)
+    protocol = Protocol(seeds, trials, budget, videos)
+    results = evaluate_policy(policy, make, demos, out, protocol, workers, config, wandb_mode)
     for task, row in results["tasks"].items():
         print(
             f"{task:34s} success {row['success_mean']:.2f} ± {row['success_std']:.2f} over {row['episodes']} episodes"

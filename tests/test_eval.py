@@ -81,16 +81,21 @@ def test_the_policy_sees_observations_without_segmentation_and_seeds_reproduce(d
 
 @pytest.mark.slow
 def test_results_schema_and_resume(demo_path, tmp_path):
-    protocol = Protocol(seeds=2, trials=1, budget=2)
+    protocol = Protocol(seeds=2, trials=1, budget=2, videos=1)
     demos = {TASK: demo_path}
-    results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1)
+    results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1, wandb_mode="offline")
+    runs = list((tmp_path / "wandb").glob("offline-run-*"))
+    assert runs and list(runs[0].glob("*.wandb")), "the evaluation is logged to an offline wandb run"
+    (video,) = (tmp_path / "videos").glob("*.mp4")  # the first trial of seed 0 only
+    assert video.name.startswith(f"{TASK}_seed0_trial0_") and video.stat().st_size > 1000
+    assert list(runs[0].glob("files/media/videos/**/*.mp4"))
     row = results["tasks"][TASK]
     assert set(row) >= {"success_mean", "success_std", "per_seed", "interactions_mean", "planner_failures"}
     assert len(row["per_seed"]) == 2 and row["episodes"] == 2
     assert results["summary"]["sh_mean"] == row["success_mean"] and results["summary"]["lh_mean"] is None
-    assert results["protocol"] == dict(seeds=2, trials=1, budget=2, videos=0) and "mani_skill" in results["versions"]
+    assert results["protocol"] == dict(seeds=2, trials=1, budget=2, videos=1) and "mani_skill" in results["versions"]
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
-    again = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1)
+    again = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1, wandb_mode="disabled")
     assert (tmp_path / "episodes.jsonl").read_text().splitlines() == lines, "finished episodes are not rerun"
     assert again["tasks"] == results["tasks"]
     assert json.loads((tmp_path / "results.json").read_text())["policy"] == "replay"
