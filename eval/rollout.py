@@ -31,6 +31,9 @@ from manilong_ms.cache import atomic_write_text
 from manilong_ms.datasets import episode_seed
 
 DEFAULT_BUDGET = {"SH": 25, "LH": 50}
+TIMING = ("reset", "observe", "policy", "planning", "execution")
+"""parts of an episode's time: env + policy reset, point-cloud capture, the policy's act (perception), motion
+planning, following the plans in simulation (and gripper actions)"""
 MOVE_TOLERANCE = 0.003
 """targets closer than this (m, and 2 degrees) to the current TCP are not planned for (a gripper-only action)"""
 
@@ -59,7 +62,26 @@ class EpisodeResult:
     planner_failures: int
     failure: str = ""
     seconds: float = 0.0
+    timing: dict = field(default_factory=lambda: dict.fromkeys(TIMING, 0.0))
+    """seconds spent in each part of the loop over the whole episode"""
     actions: list[dict] = field(default_factory=list)
+
+
+class _TimedPlanner:
+    """The motion planner, with the seconds spent in ``plan`` added to ``timing['planning']``."""
+
+    def __init__(self, planner, timing: dict):
+        self._planner, self._timing = planner, timing
+
+    def plan(self, *args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return self._planner.plan(*args, **kwargs)
+        finally:
+            self._timing["planning"] += time.perf_counter() - start
+
+    def __getattr__(self, name):
+        return getattr(self._planner, name)
 
 
 def _near(a: np.ndarray, b: np.ndarray) -> bool:
@@ -78,14 +100,27 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
     start = time.perf_counter()
     result = EpisodeResult(task, policy.name, seed, trial, env_seed, False, 0, 0, 0)
     held, interactions = False, 0
+    timing = result.timing
+    clock = time.perf_counter()
+
+    def lap(part: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timing[part] += now - clock
+        clock = now
+
     try:
         env.reset(seed=env_seed, options=dict(demo.reset_options))
         planner.set_obstacles(base.planning_obstacles())
-        executor = Executor(env, planner)
+        executor = Executor(env, _TimedPlanner(planner, timing))
         policy.reset(demo)
+        lap("reset")
         for _ in range(budget):
             obs, _ = base.observe()  # the segmentation never reaches the policy
+            lap("observe")
             action = policy.act(obs)
+            lap("policy")
+            planned = timing["planning"]
             if action is None:
                 break
             result.decisions += 1
@@ -115,6 +150,8 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
                 if held and not holding:
                     interactions += 3
                 held = holding
+            lap("execution")
+            timing["execution"] -= timing["planning"] - planned  # planning happened inside the motion
             if bool(base.evaluate()["success"][0]):
                 break
     except SolverFailed as err:
@@ -266,6 +303,7 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
             if seed_rows:
                 per_seed.append(float(np.mean([r["success"] for r in seed_rows])))
         info = get_task(task).info()
+        decisions = sum(r["decisions"] for r in mine)
         tasks[task] = dict(
             level=info.level,
             num_interactions=info.num_interactions,
@@ -277,6 +315,12 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
             if mine
             else None,
             planner_failures=int(sum(r["planner_failures"] for r in mine)),
+            seconds_per_decision={
+                part: sum(r["timing"][part] for r in mine) / decisions for part in TIMING if part != "reset"
+            }
+            if decisions
+            else None,
+            seconds_per_episode=float(np.mean([r["seconds"] for r in mine])) if mine else None,
             failures=sorted({r["failure"].split(":")[0] for r in mine if r["failure"]}),
             demo=str(demos[task]),
         )

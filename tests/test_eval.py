@@ -92,6 +92,10 @@ def test_results_schema_and_resume(demo_path, tmp_path):
     row = results["tasks"][TASK]
     assert set(row) >= {"success_mean", "success_std", "per_seed", "interactions_mean", "planner_failures"}
     assert len(row["per_seed"]) == 2 and row["episodes"] == 2
+    assert set(row["seconds_per_decision"]) == {"observe", "policy", "planning", "execution"}
+    assert all(v >= 0 for v in row["seconds_per_decision"].values())
+    episode = json.loads((tmp_path / "episodes.jsonl").read_text().splitlines()[0])
+    assert sum(episode["timing"].values()) <= episode["seconds"] + 1e-6
     assert results["summary"]["sh_mean"] == row["success_mean"] and results["summary"]["lh_mean"] is None
     assert results["protocol"] == dict(seeds=2, trials=1, budget=2, videos=1) and "mani_skill" in results["versions"]
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
@@ -103,7 +107,7 @@ def test_results_schema_and_resume(demo_path, tmp_path):
 
 def _fake_results(policy: str, rates: dict[str, list[bool]], tmp_path):
     rows = [
-        dataclasses.asdict(EpisodeResult(task, policy, s, 0, s, ok, 5, 3 * ok, 0))
+        dataclasses.asdict(EpisodeResult(task, policy, s, 0, s, ok, 5, 3 * ok, 0, seconds=1.0))
         for task, oks in rates.items()
         for s, ok in enumerate(oks)
     ]
