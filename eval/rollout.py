@@ -344,3 +344,63 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
             episodes=len(rows),
         ),
     )
+
+
+@dataclass
+class EvalBench:
+    """Seconds per decision of each policy, split into the policy's act (perception: routing, matching,
+    Procrustes), point-cloud capture, planning and simulation, and episodes per minute of the CPU worker pool, on
+    EPISODES new layouts of TASK imitating one demonstration (DATA/<task>/oneshot/episode_000000.h5, or one
+    recorded into a temporary folder). GPU batched rollouts are not built, so there are no CUDA rows."""
+
+    task: str = "ManiLong-StackBlocks-v1"
+    data: Path | None = None
+    policies: tuple[str, ...] = ("manilong", "replay")
+    episodes: int = 2
+    workers: int = 1
+    json: bool = False
+
+    def run(self) -> dict:
+        import tempfile
+
+        from manilong_ms.cli import generate
+        from manilong_ms.policy import policy_factory
+
+        rows = []
+        with tempfile.TemporaryDirectory() as tmp:
+            data = Path(self.data) if self.data else Path(tmp)
+            demo = data / self.task / "oneshot" / "episode_000000.h5"
+            if not demo.exists():
+                generate(self.task, num_demos=1, split="oneshot", out=data)
+            for policy in self.policies:
+                start = time.perf_counter()
+                results = evaluate_policy(
+                    policy,
+                    policy_factory(policy),
+                    {self.task: demo},
+                    Path(tmp) / policy,
+                    Protocol(seeds=1, trials=self.episodes),
+                    self.workers,
+                    wandb_mode="disabled",
+                )
+                minutes = (time.perf_counter() - start) / 60
+                row = results["tasks"][self.task]
+                rows.append(
+                    dict(
+                        policy=policy,
+                        device="cpu",
+                        workers=self.workers,
+                        episodes=row["episodes"],
+                        episodes_per_minute=row["episodes"] / minutes,
+                        seconds_per_decision=row["seconds_per_decision"],
+                        success_mean=row["success_mean"],
+                    )
+                )
+        report = dict(task=self.task, rows=rows)
+        if self.json:
+            print(json.dumps(report, indent=2))
+        else:
+            for r in rows:
+                parts = "  ".join(f"{k} {v:.3f}" for k, v in (r["seconds_per_decision"] or {}).items())
+                print(f"{r['policy']:9s} {r['episodes_per_minute']:6.2f} episodes/min  s/decision: {parts}")
+        return report

@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
 from manilong_ms.eval.model_bench import ModelsBench
+from manilong_ms.eval.rollout import EvalBench
 from manilong_ms.train.config import NETWORKS, TrainConfig
 
 
@@ -274,13 +275,14 @@ def bench(
         Annotated[SimBench, tyro.conf.subcommand("sim")]
         | Annotated[GpuBench, tyro.conf.subcommand("gpu")]
         | Annotated[GenerateBench, tyro.conf.subcommand("generate")]
-        | Annotated[ModelsBench, tyro.conf.subcommand("models")],
+        | Annotated[ModelsBench, tyro.conf.subcommand("models")]
+        | Annotated[EvalBench, tyro.conf.subcommand("eval")],
         tyro.conf.OmitSubcommandPrefixes,
         tyro.conf.arg(name=""),
     ],
 ) -> None:
     """Benchmarks: ``sim`` (against ManiSkill's PickCube-v1), ``gpu`` (physx_cuda batching), ``generate``,
-    ``models`` (network sizes and speeds, kernels against naive references)."""
+    ``models`` (network sizes and speeds, kernels against naive references), ``eval`` (where evaluation time goes)."""
     cmd.run()
 
 
@@ -368,13 +370,10 @@ def evaluate(
     (0: 25 SH / 50 LH). CHECKPOINT: a folder holding region/, matcher/, router/ runs (default: the committed
     tiny models). Writes OUT/results.json, OUT/episodes.jsonl and VIDEOS mp4s per task to OUT/videos; rerunning
     skips finished episodes."""
-    from functools import partial
-
     from manilong_ms.datasets import SLICE_ONESHOT
     from manilong_ms.demos import DemoError
     from manilong_ms.eval.rollout import Protocol, evaluate_policy
-    from manilong_ms.policy.manilong import ManiLongShotPolicy
-    from manilong_ms.policy.replay import ReplayPolicy
+    from manilong_ms.policy import policy_factory
     from manilong_ms.tasks.registry import get_task
 
     chosen = list(tasks or []) + (list(SLICE_ONESHOT) if suite == "slice" else [])
@@ -386,11 +385,7 @@ def evaluate(
         demos[task] = data / task / "oneshot" / "episode_000000.h5"
         if not demos[task].exists():
             raise DemoError(f"no one-shot demonstration of {task}: {demos[task]} (manilong generate --split oneshot)")
-    if policy == "manilong":
-        runs = {n: checkpoint / n for n in NETWORKS} if checkpoint else {}
-        make = partial(ManiLongShotPolicy, **runs, positioning=positioning, decompose=decompose)
-    else:
-        make = ReplayPolicy
+    make = policy_factory(policy, checkpoint, positioning, decompose)
     config = dict(
         policy=policy,
         checkpoint=str(checkpoint) if checkpoint else "default",

@@ -186,3 +186,17 @@ def test_manilong_policy_takes_its_phases_from_the_vlm_when_asked(demo_path):
     assert vlm.name == "manilong-vlm" and len(endpoint.requests) == 1
     assert int(ruled.demo["phase"][1]) == PHASES.index("pre-contact")
     assert int(vlm.demo["phase"][1]) == PHASES.index("grasping")
+
+
+@pytest.mark.slow
+def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
+    from manilong_ms.eval.rollout import EvalBench
+
+    data = demo_path.parent.parent.parent
+    report = EvalBench(task=TASK, data=data, episodes=1).run()
+    rows = {r["policy"]: r for r in report["rows"]}
+    assert sorted(rows) == ["manilong", "replay"]
+    for r in rows.values():
+        assert r["episodes"] == 1 and r["episodes_per_minute"] > 0
+        assert set(r["seconds_per_decision"]) == {"observe", "policy", "planning", "execution"}
+    assert rows["manilong"]["seconds_per_decision"]["policy"] > rows["replay"]["seconds_per_decision"]["policy"]
