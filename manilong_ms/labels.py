@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from manilong_ms.demos import Demo
+from manilong_ms.geometry import pose_matrix
 
 
 class LabelError(ValueError):
@@ -39,15 +40,8 @@ class PairLabel:
 
 def _to_frame(xyz: np.ndarray, pose7: np.ndarray) -> torch.Tensor:
     """Points into the frame of a pose given as (x, y, z, qw, qx, qy, qz)."""
-    w, x, y, z = pose7[3:]
-    rot = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    return torch.from_numpy((np.asarray(xyz, dtype=np.float64) - pose7[:3]) @ rot)
+    T = pose_matrix(torch.from_numpy(np.asarray(pose7, dtype=np.float64)))
+    return (torch.from_numpy(np.asarray(xyz, dtype=np.float64)) - T[:3, 3]) @ T[:3, :3]
 
 
 def action_pose(demo: Demo, k: int) -> np.ndarray:
