@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from manilong_ms.cache import atomic_write_text
+
 PAPER = {
     "ManiLong-TakeItemOutOfDrawer-v1": 76.0,
     "ManiLong-PutItemInDrawer-v1": 65.3,
@@ -51,22 +53,67 @@ def average_ranks(runs: list[dict], tasks: list[str]) -> list[float]:
     return (ranks / max(len(tasks), 1)).tolist()
 
 
-def render(runs: list[Path], out: Path) -> str:
-    """Writes ``out/report.md`` and ``out/success.png`` for the given run folders; returns the markdown."""
+def _label(results: dict) -> str:
+    return f"{results['policy']} (privileged)" if results.get("privileged") else results["policy"]
+
+
+def _plots(results: list[dict], tasks: list[str], out: Path) -> None:
+    """``success.png``: per-task bars with the std over seeds; ``interactions.png``: success against the number of
+    interactions a task needs, one line per policy (mean over the tasks of each count)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    fig, ax = plt.subplots(figsize=(max(4, 1.6 * len(tasks)), 3.2))
+    width = 0.8 / len(results)
+    for i, r in enumerate(results):
+        means = [100 * (r["tasks"].get(t, {}).get("success_mean") or 0) for t in tasks]
+        stds = [100 * (r["tasks"].get(t, {}).get("success_std") or 0) for t in tasks]
+        ax.bar(np.arange(len(tasks)) + i * width, means, width, yerr=stds, capsize=3, label=_label(r))
+    ax.set_xticks(np.arange(len(tasks)) + width * (len(results) - 1) / 2)
+    ax.set_xticklabels([t.replace("ManiLong-", "").replace("-v1", "") for t in tasks], rotation=20, fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "success.png", dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    for r in results:
+        by_count: dict[int, list[float]] = {}
+        for t in tasks:
+            row = r["tasks"].get(t)
+            if row and row["success_mean"] is not None:
+                by_count.setdefault(row["num_interactions"], []).append(100 * row["success_mean"])
+        counts = sorted(by_count)
+        ax.plot(counts, [np.mean(by_count[c]) for c in counts], "o-", label=_label(r))
+    ax.set_xlabel("interactions the task needs")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(-5, 105)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "interactions.png", dpi=120)
+    plt.close(fig)
+
+
+def render(runs: list[Path], out: Path) -> str:
+    """Writes ``out/report.md``, ``out/success.png`` and ``out/interactions.png`` for the given run folders; returns
+    the markdown. Privileged runs (the oracle) are labelled so and left out of the average rank."""
     results = [load_results(r) for r in runs]
     tasks = sorted({t for r in results for t in r["tasks"]})
-    names = [r["policy"] for r in results]
-    ranks = average_ranks(results, tasks)
+    names = [_label(r) for r in results]
+    ranked = [r for r in results if not r.get("privileged")]
+    ranks = iter(average_ranks(ranked, tasks))
+    rank_cells = ["-" if r.get("privileged") else f"{next(ranks):.2f}" for r in results]
     lines = [
         "# One-shot evaluation",
         "",
         f"Protocol: {results[0]['protocol']}; simulator: {results[0]['simulator']}. Success in %, mean ± std over "
-        "seeds. The paper's column is ManiLong-Shot on RLBench (CoppeliaSim), a different simulator and robot.",
+        "seeds. The paper's column is ManiLong-Shot on RLBench (CoppeliaSim), a different simulator and robot. "
+        "A privileged policy sees the simulator's ground truth (it measures the execution pipeline's ceiling) and "
+        "is not ranked.",
         "",
         "| task | level | " + " | ".join(names) + " | paper (ManiLong-Shot) |",
         "|---|---|" + "---|" * len(names) + "---|",
@@ -80,28 +127,36 @@ def render(runs: list[Path], out: Path) -> str:
         vals = [r["summary"][key] for r in results]
         cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
         lines.append(f"| **{key.replace('_', ' ')}** | | " + " | ".join(cells) + f" | {PAPER_MEANS[key]:.1f} |")
-    lines.append("| **average rank** | | " + " | ".join(f"{r:.2f}" for r in ranks) + " | |")
+    for level in sorted({lv for r in results for lv in r["summary"]["levels"]}):
+        vals = [r["summary"]["levels"].get(level) for r in results]
+        cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
+        lines.append(f"| {level} mean | | " + " | ".join(cells) + " | |")
+    lines.append("| **average rank** | | " + " | ".join(rank_cells) + " | |")
+    lines += [
+        "",
+        "Interactions completed per episode (mean; a pick-and-place is 3) of those the task needs, and episodes "
+        "ended by a planning failure:",
+        "",
+        "| task | needs | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for task in tasks:
+        needs = next(r["tasks"][task]["num_interactions"] for r in results if task in r["tasks"])
+        cells = []
+        for r in results:
+            row = r["tasks"].get(task)
+            cells.append(
+                "-" if not row else f"{row['interactions_mean']:.2f} ({row['planner_failures']}/{row['episodes']})"
+            )
+        lines.append(f"| {task} | {needs} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "Episodes per run: "
         + ", ".join(f"{n} {r['summary']['episodes']}" for n, r in zip(names, results, strict=True)),
     ]
-    fig, ax = plt.subplots(figsize=(max(4, 1.6 * len(tasks)), 3.2))
-    width = 0.8 / len(results)
-    for i, r in enumerate(results):
-        means = [100 * (r["tasks"].get(t, {}).get("success_mean") or 0) for t in tasks]
-        stds = [100 * (r["tasks"].get(t, {}).get("success_std") or 0) for t in tasks]
-        ax.bar(np.arange(len(tasks)) + i * width, means, width, yerr=stds, capsize=3, label=names[i])
-    ax.set_xticks(np.arange(len(tasks)) + width * (len(results) - 1) / 2)
-    ax.set_xticklabels([t.replace("ManiLong-", "").replace("-v1", "") for t in tasks], rotation=20, fontsize=8)
-    ax.set_ylabel("success (%)")
-    ax.set_ylim(0, 100)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "success.png", dpi=120)
-    plt.close(fig)
-    lines += ["", "![success per task](success.png)", ""]
+    _plots(results, tasks, out)
+    lines += ["", "![success per task](success.png)", "", "![success against interactions](interactions.png)", ""]
     text = "\n".join(lines)
-    (out / "report.md").write_text(text)
+    atomic_write_text(out / "report.md", text)
     return text

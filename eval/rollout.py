@@ -3,8 +3,10 @@
 Protocol (the paper's, configurable): per task ``seeds`` x ``trials`` episodes; episode (s, t) uses the layout seed
 ``episode_seed("eval", s * trials + t)``, disjoint from the demonstration's (``oneshot`` split) and from the
 training data; the demonstration's variation is kept; at most ``budget`` decisions (25 SH, 50 LH). Each decision:
-observe (point cloud, never the segmentation), act, plan to the pose (collision flag
-from the action; linear Cartesian motion when it is off), follow the plan, set the gripper. A planning failure or
+observe (point cloud; the segmentation only for the privileged oracle), act, plan to the pose, follow the plan, set
+the gripper. Planning takes the collision flag from the action (a linear Cartesian motion when it is off), leaves
+what the gripper holds out of the obstacles and, with the gripper open, offers the pose and its half turn about the
+approach axis, the one nearest the current orientation first, as the scripted solvers do. A planning failure or
 an exception ends that episode as a failure with its reason; the run goes on. Every finished episode is appended
 to ``episodes.jsonl`` at once, so a rerun skips it; ``results.json`` is rewritten from that file.
 """
@@ -29,13 +31,14 @@ from tqdm import tqdm
 import manilong_ms
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.datasets import episode_seed
+from manilong_ms.geometry import poses_near
 
 DEFAULT_BUDGET = {"SH": 25, "LH": 50}
+HALF_TURN = np.diag([-1.0, -1.0, 1.0, 1.0])
+"""a half turn about the TCP's approach (z) axis"""
 TIMING = ("reset", "observe", "policy", "planning", "execution")
 """parts of an episode's time: env + policy reset, point-cloud capture, the policy's act (perception), motion
 planning, following the plans in simulation (and gripper actions)"""
-MOVE_TOLERANCE = 0.003
-"""targets closer than this (m, and 2 degrees) to the current TCP are not planned for (a gripper-only action)"""
 
 
 @dataclass(frozen=True)
@@ -84,11 +87,6 @@ class _TimedPlanner:
         return getattr(self._planner, name)
 
 
-def _near(a: np.ndarray, b: np.ndarray) -> bool:
-    angle = np.degrees(np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1)))
-    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])) < MOVE_TOLERANCE and angle < 2.0
-
-
 def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, protocol: Protocol) -> EpisodeResult:
     """One evaluation episode on this process's env; never raises for what happens inside the episode."""
     from manilong_ms.tasks.registry import get_task
@@ -99,7 +97,8 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
     env_seed = episode_seed("eval", seed * protocol.trials + trial)
     start = time.perf_counter()
     result = EpisodeResult(task, policy.name, seed, trial, env_seed, False, 0, 0, 0)
-    held, interactions = False, 0
+    held: tuple[str, ...] = ()
+    interactions = 0
     timing = result.timing
     clock = time.perf_counter()
 
@@ -116,9 +115,9 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
         policy.reset(demo)
         lap("reset")
         for _ in range(budget):
-            obs, _ = base.observe()  # the segmentation never reaches the policy
+            obs, seg = base.observe()
             lap("observe")
-            action = policy.act(obs)
+            action = policy.act(obs, seg) if policy.privileged else policy.act(obs)  # only the oracle sees seg
             lap("policy")
             planned = timing["planning"]
             if action is None:
@@ -134,11 +133,15 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
             )
             if not np.all(np.isfinite(action.pose)):
                 raise SolverFailed(f"decision {result.decisions}: the policy returned a non-finite pose")
-            if not _near(action.pose, obs.tcp_pose):
+            if not poses_near(action.pose, obs.tcp_pose):  # else a gripper-only action
+                goals = [sapien.Pose(action.pose)]
+                if executor.gripper > 0:  # an open parallel-jaw gripper is the same after a half turn about its axis
+                    goals.append(sapien.Pose(action.pose @ HALF_TURN))
                 executor.move(
-                    sapien.Pose(action.pose),
+                    goals,
                     collision=action.collision,
                     linear=not action.collision,
+                    ignore=held,  # what the gripper holds moves with it: not an obstacle
                     label=f"decision_{result.decisions}",
                 )
             if action.gripper_open != (executor.gripper > 0):
@@ -146,7 +149,9 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
                     GRIPPER_OPEN_ACTION if action.gripper_open else GRIPPER_CLOSED_ACTION,
                     label=f"gripper_{result.decisions}",
                 )
-                holding = bool(base.agent.grasped(list(base.graspable_objects().values())).any())
+                objects = base.graspable_objects()
+                mask = base.agent.grasped(list(objects.values()))[0].tolist()
+                holding = tuple(name for name, grasped in zip(objects, mask, strict=True) if grasped)
                 if held and not holding:
                     interactions += 3
                 held = holding
@@ -292,6 +297,7 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
     import mani_skill
     import torch
 
+    from manilong_ms.policy import PRIVILEGED
     from manilong_ms.tasks.registry import get_task
 
     tasks = {}
@@ -332,6 +338,7 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
     levels = sorted({t["level"] for t in tasks.values()})
     return dict(
         policy=policy,
+        privileged=policy in PRIVILEGED,
         protocol=asdict(protocol),
         config=config,
         versions=dict(manilong_ms=manilong_ms.__version__, mani_skill=mani_skill.__version__, torch=torch.__version__),

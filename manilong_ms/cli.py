@@ -350,7 +350,7 @@ def validate(
 
 
 def evaluate(
-    policy: Literal["manilong", "replay"],
+    policy: Literal["manilong", "imop", "replay", "oracle"],
     out: Path,
     data: Path,
     tasks: list[str] | None = None,
@@ -371,7 +371,7 @@ def evaluate(
     tiny models). Writes OUT/results.json, OUT/episodes.jsonl and VIDEOS mp4s per task to OUT/videos; rerunning
     skips finished episodes."""
     from manilong_ms.datasets import SLICE_ONESHOT
-    from manilong_ms.demos import DemoError
+    from manilong_ms.demos import DemoError, load_demo
     from manilong_ms.eval.rollout import Protocol, evaluate_policy
     from manilong_ms.policy import policy_factory
     from manilong_ms.tasks.registry import get_task
@@ -385,6 +385,8 @@ def evaluate(
         demos[task] = data / task / "oneshot" / "episode_000000.h5"
         if not demos[task].exists():
             raise DemoError(f"no one-shot demonstration of {task}: {demos[task]} (manilong generate --split oneshot)")
+        if "variation" not in load_demo(demos[task]).reset_options:
+            raise DemoError(f"{demos[task]} does not record its task variation (an older demo): regenerate it")
     make = policy_factory(policy, checkpoint, positioning, decompose)
     config = dict(
         policy=policy,

@@ -191,3 +191,26 @@ def macro_steps(phase: Phase, every: int = 5) -> list[int]:
     if frames[-1] != phase.end:
         frames.append(phase.end)
     return frames
+
+
+def keyframes(gripper_command: np.ndarray, qvel: np.ndarray, stopping_delta: float = 0.1) -> list[int]:
+    """The C2F-ARM / PerAct keyframe heuristic (``keypoint_discovery`` of their released code), the frames IMOP
+    imitates instead of interaction phases: every frame where the gripper state changes, where the arm stops (all
+    joint velocities within ``stopping_delta`` rad/s, the gripper steady for the frames around it, at most every
+    fifth frame), and the last frame. Inputs as ``decompose_rules``'s: commands (T,), velocities (T+1, n)."""
+    command = np.asarray(gripper_command, dtype=np.float64).reshape(-1)
+    qvel = np.asarray(qvel, dtype=np.float64)
+    n_frames = len(command) + 1
+    if len(qvel) != n_frames:
+        raise PhaseError(f"signals disagree: {len(command)} commands, {len(qvel)} velocities")
+    is_open = np.concatenate([[True], command >= 0])  # frame t's state follows command t - 1; frame 0 is open
+    found, buffer = [], 0
+    for t in range(n_frames):
+        steady = 2 <= t < n_frames - 2 and is_open[t] == is_open[t + 1] == is_open[t - 1] == is_open[t - 2]
+        stopped = buffer <= 0 and steady and t != n_frames - 2 and bool(np.allclose(qvel[t], 0, atol=stopping_delta))
+        buffer = 4 if stopped else buffer - 1
+        if t and (is_open[t] != is_open[t - 1] or t == n_frames - 1 or stopped):
+            found.append(t)
+    if len(found) > 1 and found[-1] - 1 == found[-2]:
+        found.pop(-2)
+    return found

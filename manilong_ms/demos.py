@@ -6,12 +6,14 @@ this package's additions inside the same h5 under ``traj_0/manilong``:
 
 - ``robot/{qpos, qvel, tcp_pose, gripper_opening}``: per control step, T+1 rows (reset included);
   ``robot/gripper_command``: the gripper action of each of the T steps;
+- ``variation`` (attribute): the task variation the episode ran (kept by the evaluation layouts of a one-shot demo);
 - ``events`` (JSON attribute): the true gripper events ``{step, type: grasp|release, object}``, the state row
   at which the fingers started or stopped holding an object (from contact forces, not from the commands);
 - ``decisions/<k>``: the point cloud at decision frame k (before each waypoint, and at the end): ``xyz``
   float16, ``rgb`` uint8, ``seg`` int16 instance ids, attributes ``label``, ``step`` and ``collision`` (whether
-  the waypoint's motion was planned with collision checking: the action's collision flag); the id -> (name,
-  class) map is the JSON attribute ``id_map`` of ``decisions``.
+  the waypoint's motion was planned with collision checking: the action's collision flag) and ``poses`` (JSON:
+  the simulator's pose of every segmented object, name -> x, y, z, qw, qx, qy, qz; for the privileged oracle);
+  the id -> (name, class) map is the JSON attribute ``id_map`` of ``decisions``.
 
 Files are written in a temporary folder and moved in place, the ``.json`` last: an episode exists when its
 ``.json`` does, so an interrupted run leaves nothing half-written and a rerun skips finished episodes.
@@ -169,6 +171,7 @@ def record_episode(
                     rgb=pc.rgb[0].cpu().numpy(),
                     seg=pc.seg[0].cpu().numpy(),
                     id_map=pc.id_map,
+                    poses=base.segment_poses(),
                 )
             )
         else:
@@ -188,6 +191,7 @@ def record_episode(
             robot.create_dataset(k, data=np.stack(rows), **COMPRESSION)
         robot.create_dataset("gripper_command", data=np.asarray(log.commands, dtype=np.float32), **COMPRESSION)
         grp.attrs["events"] = json.dumps(log.events)
+        grp.attrs["variation"] = int(base.variation[0])
         dec = grp.create_group("decisions")
         for k, fr in enumerate(frames):
             g = dec.create_group(str(k))
@@ -196,6 +200,7 @@ def record_episode(
                 g.create_dataset("xyz", data=fr["xyz"].astype(np.float16), **COMPRESSION)
                 g.create_dataset("rgb", data=fr["rgb"], **COMPRESSION)
                 g.create_dataset("seg", data=fr["seg"].astype(np.int16), **COMPRESSION)
+                g.attrs["poses"] = json.dumps({name: pose.tolist() for name, pose in fr["poses"].items()})
         if point_clouds and frames:
             dec.attrs["id_map"] = json.dumps({str(i): list(v) for i, v in frames[0]["id_map"].items()})
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -226,7 +231,7 @@ class Demo:
     id_map: dict[int, tuple[str, str]]
     events: list[dict]
     reset_options: dict = field(default_factory=dict)
-    """the options the episode was reset with (e.g. its variation)"""
+    """the options that reproduce the episode's task variation on any layout seed"""
 
 
 def load_demo(h5_path: Path) -> Demo:
@@ -251,10 +256,13 @@ def load_demo(h5_path: Path) -> Demo:
                     raise DemoError(f"demo file {h5_path} lacks the attribute 'collision' of decision frame {k}")
                 frame = dict(label=str(g.attrs["label"]), step=int(g.attrs["step"]))
                 frame["collision"] = bool(g.attrs["collision"])
+                if "poses" in g.attrs:
+                    frame["poses"] = {n: np.asarray(p) for n, p in json.loads(g.attrs["poses"]).items()}
                 frame.update({name: g[name][()] for name in ("xyz", "rgb", "seg") if name in g})
                 decisions.append(frame)
             actions = traj["actions"][()]
             events = json.loads(ml.attrs["events"])
+            variation = int(ml.attrs["variation"]) if "variation" in ml.attrs else None
     except KeyError as err:
         found = re.search(r"object '([^']+)'", str(err.args[0]))  # h5py wraps the missing name in a message
         field = found.group(1) if found else err.args[0]
@@ -262,7 +270,9 @@ def load_demo(h5_path: Path) -> Demo:
     except (OSError, ValueError) as err:
         raise DemoError(f"corrupt demo file {h5_path}: {err}") from err
     episode = meta["episodes"][0]
-    options = episode.get("reset_kwargs", {}).get("options", {})
+    options = dict(episode.get("reset_kwargs", {}).get("options", {}))
+    if variation is not None:  # sampled from the seed when not given: evaluation layouts keep it
+        options["variation"] = variation
     return Demo(
         meta["env_info"]["env_id"], int(episode["episode_seed"]), actions, robot, decisions, id_map, events, options
     )

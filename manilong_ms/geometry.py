@@ -195,3 +195,10 @@ def yaw_shift(yaw: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
 def transform_points(T: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
     """T (..., 4, 4) applied to points (..., N, 3)."""
     return xyz @ T[..., :3, :3].transpose(-1, -2) + T[..., None, :3, 3]
+
+
+def poses_near(a: np.ndarray, b: np.ndarray, distance: float = 0.003, degrees: float = 2.0) -> bool:
+    """Whether two (4, 4) poses are within ``distance`` metres and ``degrees`` of rotation of each other."""
+    cos = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2
+    angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])) < distance and angle < degrees

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -34,7 +34,9 @@ class Observation:
 
 @dataclass
 class Segmentation:
-    """Per-point instance ids for an ``Observation`` and the map id -> (name, class)."""
+    """Per-point instance ids for an ``Observation``, the map id -> (name, class), and the simulator's pose of
+    every segmented object (name -> x, y, z, qw, qx, qy, qz)."""
 
     ids: np.ndarray  # (N,) int16
     id_map: dict[int, tuple[str, str]]
+    poses: dict[str, np.ndarray] = field(default_factory=dict)

@@ -209,6 +209,16 @@ class ManiLongEnv(BaseEnv):
                 out[seg_id] = (name, self.object_class(name))
         return out
 
+    def segment_poses(self, env_index: int = 0) -> dict[str, np.ndarray]:
+        """Name -> world pose (x, y, z, qw, qx, qy, qz) of every segmented actor and link that is not the robot's:
+        the simulator's truth behind the segmentation (for demo records and the privileged oracle only)."""
+        names = self.segmentation_names()
+        return {
+            names[seg_id][0]: obj.pose.raw_pose[env_index].cpu().numpy().astype(np.float64)
+            for seg_id, obj in self.segmentation_id_map.items()
+            if not (isinstance(obj, Link) and obj.articulation is self.agent.robot)
+        }
+
     def object_class(self, name: str) -> str:
         """The class of an actor from its name (trailing indices dropped: ``cube_3`` -> ``cube``)."""
         return name.rstrip("0123456789").rstrip("_") or name
@@ -251,7 +261,7 @@ class ManiLongEnv(BaseEnv):
         )
 
     def observe(self, env_index: int = 0) -> tuple[Observation, Segmentation]:
-        """The decision-point observation of one env and, separately, its segmentation."""
+        """The decision-point observation of one env and, separately, its segmentation (with the objects' poses)."""
         pc = self.capture_point_cloud()
         i = env_index
         obs = Observation(
@@ -261,4 +271,4 @@ class ManiLongEnv(BaseEnv):
             tcp_pose=self.agent.tcp.pose.to_transformation_matrix()[i].cpu().numpy(),
             gripper_opening=float(self.agent.gripper_opening[i]),
         )
-        return obs, Segmentation(pc.seg[i].cpu().numpy(), pc.id_map)
+        return obs, Segmentation(pc.seg[i].cpu().numpy(), pc.id_map, self.segment_poses(i))

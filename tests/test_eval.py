@@ -122,11 +122,15 @@ def test_report_renders_a_table_with_ranks_and_the_paper_column(tmp_path):
     tasks = ["ManiLong-StackBlocks-v1", "ManiLong-OpenDrawer-v1"]
     a = _fake_results("manilong", {tasks[0]: [True, False], tasks[1]: [True, True]}, tmp_path)
     b = _fake_results("replay", {tasks[0]: [False, False], tasks[1]: [True, False]}, tmp_path)
-    text = render([a, b], tmp_path / "report")
-    assert "| ManiLong-StackBlocks-v1 | LH-3 | 50.0 ± 50.0 | 0.0 ± 0.0 | 8.0 |" in text
-    assert "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | - |" in text
-    assert "| **average rank** | | 1.00 | 2.00 | |" in text
-    assert (tmp_path / "report" / "success.png").stat().st_size > 1000
+    c = _fake_results("oracle", {tasks[0]: [True, True], tasks[1]: [True, True]}, tmp_path)
+    text = render([a, b, c], tmp_path / "report")
+    assert "| task | level | manilong | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
+    assert "| ManiLong-StackBlocks-v1 | LH-3 | 50.0 ± 50.0 | 0.0 ± 0.0 | 100.0 ± 0.0 | 8.0 |" in text
+    assert "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | 100.0 ± 0.0 | - |" in text
+    assert "| **average rank** | | 1.00 | 2.00 | - | |" in text, "the privileged oracle is not ranked"
+    assert "| ManiLong-StackBlocks-v1 | 12 | 1.50 (0/2) | 0.00 (0/2) | 3.00 (0/2) |" in text
+    for plot in ("success.png", "interactions.png"):
+        assert (tmp_path / "report" / plot).stat().st_size > 1000
     with pytest.raises(ReportError, match="no results.json"):
         render([tmp_path / "nothing"], tmp_path / "r")
 

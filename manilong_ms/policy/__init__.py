@@ -8,7 +8,9 @@ from pathlib import Path
 
 from manilong_ms.policy.base import Action, Policy
 
-POLICIES = ("manilong", "replay")
+POLICIES = ("manilong", "imop", "replay", "oracle")
+PRIVILEGED = ("oracle",)
+"""policies that see the simulator's ground truth: the execution pipeline's ceiling, never ranked with methods"""
 
 
 def policy_factory(
@@ -16,15 +18,22 @@ def policy_factory(
 ) -> Callable[[], Policy]:
     """A picklable constructor of ``policy`` (what evaluation workers call); CHECKPOINT holds region/, matcher/
     and router/ runs (default: the committed tiny models)."""
+    from manilong_ms.policy.imop import ImopPolicy
     from manilong_ms.policy.manilong import ManiLongShotPolicy
+    from manilong_ms.policy.oracle import OraclePolicy
     from manilong_ms.policy.replay import ReplayPolicy
 
     if policy == "replay":
         return ReplayPolicy
-    if policy != "manilong":
+    if policy == "oracle":
+        return OraclePolicy
+    if policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}; policies are {', '.join(POLICIES)}")
-    runs = {n: Path(checkpoint) / n for n in ("region", "matcher", "router")} if checkpoint else {}
+    networks = ("region", "matcher") if policy == "imop" else ("region", "matcher", "router")
+    runs = {n: Path(checkpoint) / n for n in networks} if checkpoint else {}
+    if policy == "imop":
+        return partial(ImopPolicy, **runs)
     return partial(ManiLongShotPolicy, **runs, positioning=positioning, decompose=decompose)
 
 
-__all__ = ["POLICIES", "Action", "Policy", "policy_factory"]
+__all__ = ["POLICIES", "PRIVILEGED", "Action", "Policy", "policy_factory"]

@@ -1,7 +1,8 @@
 """The policy interface every method and baseline implements: one demonstration in (``reset``), actions out (``act``).
 
 A policy sees an ``Observation`` per decision (fused point cloud, joint positions, TCP pose, gripper opening) and
-never the object segmentation.
+never the object segmentation, except the privileged ``oracle`` baseline (``Policy.privileged``), which measures
+the execution pipeline's ceiling.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ class Action:
 
 class Policy(ABC):
     name: str = "policy"
+    privileged: bool = False
+    """True only for the oracle baseline: ``act(obs, segmentation)`` also gets the segmentation and object poses"""
 
     @abstractmethod
     def reset(self, demo: Demo) -> None:

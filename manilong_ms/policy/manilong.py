@@ -36,6 +36,8 @@ def _identity(n: int) -> torch.Tensor:
 
 class ManiLongShotPolicy(Policy):
     name = "manilong"
+    routes = True
+    """route each live decision to a demo frame (the IMOP baseline steps through them in order instead)"""
 
     def __init__(
         self,
@@ -51,8 +53,10 @@ class ManiLongShotPolicy(Policy):
         self.positioning, self.decompose, self.vlm = positioning, decompose, vlm or VLMConfig()
         _, self.region_net, region_cfg = load_model(region or default_run("region"), device)
         _, self.matcher_net, matcher_cfg = load_model(matcher or default_run("matcher"), device)
-        _, self.router_net, router_cfg = load_model(router or default_run("router"), device)
-        self.points = dict(region=region_cfg["points"], matcher=matcher_cfg["points"], router=router_cfg["points"])
+        self.points = dict(region=region_cfg["points"], matcher=matcher_cfg["points"])
+        if self.routes:
+            _, self.router_net, router_cfg = load_model(router or default_run("router"), device)
+            self.points["router"] = router_cfg["points"]
         if not positioning:
             self.name += "-no-positioning"
         if decompose == "vlm":
@@ -62,8 +66,13 @@ class ManiLongShotPolicy(Policy):
         collision = previous_collision(self.demo, index)
         return frame_clouds(self.demo[index], collision, _identity(len(index)), points, self.device, masks)
 
+    def frames(self, demo: Demo) -> Demo:
+        """The demo with the decision frames this policy imitates (ManiLong-Shot: all of them, its macro-steps)."""
+        return demo
+
     @torch.no_grad()
     def reset(self, demo: Demo) -> None:
+        demo = self.frames(demo)
         phases = decompose_vlm(*demo_signals(demo), self.vlm).phases if self.decompose == "vlm" else None
         self.demo = demo_table(demo, phases)
         k = len(self.demo)
@@ -78,26 +87,32 @@ class ManiLongShotPolicy(Policy):
         small = masks.sum(1) < MIN_REGION_POINTS
         masks[small] = masks[small].scatter(1, top[small], True)
         self.regions = masks
-        route_points = self.points["router"]
-        all_frames = torch.arange(k)
-        self.route_demo = self._clouds(all_frames, route_points).points
-        self.route_state = robot_state(self.demo["qpos"], self.demo["step"]).to(self.device)
+        if self.routes:
+            self.route_demo = self._clouds(torch.arange(k), self.points["router"]).points
+            self.route_state = robot_state(self.demo["qpos"], self.demo["step"]).to(self.device)
         self.decision, self.gripper_open, self.last_collision = 0, True, True
 
+    def route(self, obs: Observation) -> int | None:
+        """The demo frame to imitate at this decision (None: the demo is done)."""
+        row = observation_row(obs, self.gripper_open, self.points["router"])
+        collision = torch.tensor([self.last_collision])
+        live_route = frame_clouds(row, collision, _identity(1), self.points["router"], self.device)
+        state = robot_state(row["qpos"], torch.tensor([self.decision])).to(self.device)
+        logits = self.router_net(self.route_demo, self.route_state, live_route.points, state)[0]
+        return int(logits[: self.steps - 1].argmax())
+
     @torch.no_grad()
-    def act(self, obs: Observation) -> Action:
+    def act(self, obs: Observation) -> Action | None:
         if not isinstance(obs, Observation):
             raise TypeError(f"{self.name} acts on an Observation, got {type(obs).__name__}")
-        live_rows = {name: observation_row(obs, self.gripper_open, self.points[name]) for name in ("router", "matcher")}
-        collision = torch.tensor([self.last_collision])
-        live_route = frame_clouds(live_rows["router"], collision, _identity(1), self.points["router"], self.device)
-        state = robot_state(live_rows["router"]["qpos"], torch.tensor([self.decision])).to(self.device)
-        logits = self.router_net(self.route_demo, self.route_state, live_route.points, state)[0]
-        k = int(logits[: self.steps - 1].argmax())
+        k = self.route(obs)
+        if k is None:
+            return None
         self.decision += 1
         pm = self.points["matcher"]
+        collision = torch.tensor([self.last_collision])
         region = self._clouds(torch.tensor([k]), pm, self.regions[k : k + 1, :pm])
-        live = frame_clouds(live_rows["matcher"], collision, _identity(1), pm, self.device)
+        live = frame_clouds(observation_row(obs, self.gripper_open, pm), collision, _identity(1), pm, self.device)
         match = self.matcher_net(region.points, live.points)
         pose = match.pose(self.demo["action"][k : k + 1].float().to(self.device))
         action = Action(

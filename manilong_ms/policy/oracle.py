@@ -1,0 +1,146 @@
+"""The ``oracle`` baseline (privileged): ground-truth invariant region and correspondences from the simulator's
+segmentation and object poses, then the same Procrustes and planner as ManiLong-Shot. It measures the ceiling of
+the execution pipeline (perception removed), not a method; every report labels it as privileged.
+
+Per decision the demo's frames are taken in order (no routing), and frame k's action A_k (the TCP pose of frame
+k + 1) is carried into the live scene by the kind of motion the demo made:
+
+- a gripper-only frame (A_k is the frame's own TCP pose) keeps the live TCP where it is;
+- a motion without collision checking (the demo's short linear approach, lift, pull, lower, retreat) is relative
+  to the gripper: A = TCP_live TCP_k^-1 A_k;
+- a planned, collision-checked motion is relative to its invariant region: the segment of frame k nearest to
+  where the interaction it leads to happens (the TCP of the next gripper-only frame, when only motions without
+  collision checking lie between; otherwise A_k itself), leaving out what the gripper holds and the static table,
+  ground and background. Its ground-truth
+  correspondences pair each demo region point with the live point of the same object that the true object motion
+  T = P_live P_k^-1 brings it nearest to (mutual nearest neighbours within ``RADIUS``); the weighted Procrustes of
+  those pairs (``geometry.pose_from_correspondence``, as the matcher's) gives the live pose. When the live cloud
+  shows too little of the object (fewer than ``MIN_PAIRS`` pairs) the true motion T is used directly. While the
+  gripper holds an object, the pose also corrects for where that object sits in the live grasp against the demo's
+  (the true counterpart of the positioning network): the held object, not the TCP, is brought to its demo pose
+  relative to the region.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from manilong_ms.demos import Demo, DemoError
+from manilong_ms.geometry import pose_from_correspondence, pose_matrix, poses_near, transform_points
+from manilong_ms.labels import held_objects
+from manilong_ms.observation import Observation, Segmentation
+from manilong_ms.policy.base import Action, Policy, demo_table
+
+STATIC_CLASSES = ("background", "table", "ground", "robot")
+RADIUS = 0.01
+"""m: ground-truth correspondences are mutual nearest neighbours closer than this after the true object motion"""
+MIN_PAIRS = 8
+
+
+def _matrix(pose7: np.ndarray) -> np.ndarray:
+    return pose_matrix(torch.from_numpy(np.asarray(pose7, dtype=np.float64))).numpy()
+
+
+class OraclePolicy(Policy):
+    name = "oracle"
+    privileged = True
+
+    def reset(self, demo: Demo) -> None:
+        missing = [k for k, f in enumerate(demo.decisions) if "poses" not in f or "seg" not in f]
+        if missing:
+            raise DemoError(
+                f"the oracle needs the object poses and segmentation of every decision frame; {demo.task_id} seed "
+                f"{demo.seed} lacks them at frames {missing[:5]} (recorded before they were kept: regenerate it)"
+            )
+        self.demo, self.table, self.decision = demo, demo_table(demo), 0
+        self.references: list[str] = []
+        """per decision: what the action was carried by (``hold``, ``gripper``, or ``<segment>:<pairs|pose>``)"""
+
+    def act(self, obs: Observation, seg: Segmentation) -> Action | None:
+        k = self.decision
+        if k >= len(self.table) - 1:
+            return None
+        self.decision += 1
+        target = self.table["action"][k].double().numpy()
+        collision = bool(self.table["collision"][k])
+        if self._gripper_only(k):
+            pose, reference = obs.tcp_pose, "hold"
+        elif not collision:
+            tcp = self.table["tcp"][k].double().numpy()
+            pose, reference = obs.tcp_pose @ np.linalg.inv(tcp) @ target, "gripper"
+        else:
+            pose, reference = self._carry_by_region(k, target, obs, seg)
+        self.references.append(reference)
+        return Action(
+            pose=pose,
+            gripper_open=bool(self.table["action_gripper_open"][k] > 0.5),
+            collision=collision,
+            demo_step=k,
+        )
+
+    def _gripper_only(self, k: int) -> bool:
+        return poses_near(self.table["action"][k].double().numpy(), self.table["tcp"][k].double().numpy())
+
+    def contact(self, k: int) -> np.ndarray:
+        """Where the interaction that frame k's motion leads to happens: the TCP pose of the next gripper-only frame
+        if only motions without collision checking lie between, else frame k's action pose."""
+        for j in range(k + 1, len(self.table) - 1):
+            if self._gripper_only(j):
+                return self.table["tcp"][j].double().numpy()
+            if bool(self.table["collision"][j]):
+                break
+        return self.table["action"][k].double().numpy()
+
+    def region(self, k: int, live_names: set[str]) -> str:
+        """The ground-truth invariant region of frame k: the name of its segment nearest to ``contact(k)``."""
+        target = self.contact(k)
+        frame = self.demo.decisions[k]
+        held = held_objects(self.demo, frame["step"])
+        best, best_distance = None, np.inf
+        for seg_id in np.unique(frame["seg"]):
+            name, cls = self.demo.id_map[int(seg_id)]
+            if cls in STATIC_CLASSES or name in held or name not in live_names or name not in frame["poses"]:
+                continue
+            points = frame["xyz"][frame["seg"] == seg_id].astype(np.float64)
+            distance = float(np.linalg.norm(points - target[:3, 3], axis=1).min())
+            if distance < best_distance:
+                best, best_distance = name, distance
+        if best is None:
+            raise RuntimeError(f"oracle: frame {k} of the demo shows no object that the live scene has")
+        return best
+
+    def _carry_by_region(
+        self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation
+    ) -> tuple[np.ndarray, str]:
+        pose, reference = self._region_pose(k, target, obs, seg)
+        frame = self.demo.decisions[k]
+        for name in held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"]):
+            demo_grasp = np.linalg.inv(self.table["tcp"][k].double().numpy()) @ _matrix(frame["poses"][name])
+            live_grasp = np.linalg.inv(obs.tcp_pose) @ _matrix(seg.poses[name])
+            pose = pose @ demo_grasp @ np.linalg.inv(live_grasp)
+        return pose, reference
+
+    def _region_pose(self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation) -> tuple[np.ndarray, str]:
+        frame = self.demo.decisions[k]
+        name = self.region(k, set(seg.poses))
+        motion = _matrix(seg.poses[name]) @ np.linalg.inv(_matrix(frame["poses"][name]))
+        demo_ids = [i for i, (n, _) in self.demo.id_map.items() if n == name]
+        live_ids = [i for i, (n, _) in seg.id_map.items() if n == name]
+        src = torch.from_numpy(frame["xyz"][np.isin(frame["seg"], demo_ids)].astype(np.float64))
+        dst = torch.from_numpy(np.asarray(obs.xyz)[np.isin(seg.ids, live_ids)].astype(np.float64))
+        if len(src) < MIN_PAIRS or len(dst) < MIN_PAIRS:
+            return motion @ target, f"{name}:pose"
+        d = torch.cdist(transform_points(torch.from_numpy(motion), src), dst)
+        nearest, back = d.argmin(1), d.argmin(0)
+        mutual = (back[nearest] == torch.arange(len(src))) & (d.min(1).values < RADIUS)
+        if int(mutual.sum()) < MIN_PAIRS:
+            return motion @ target, f"{name}:pose"
+        corr = torch.zeros(1, len(src), len(dst), dtype=torch.float64)
+        corr[0, torch.nonzero(mutual)[:, 0], nearest[mutual]] = 1.0
+        reg = pose_from_correspondence(
+            src[None], dst[None], corr, torch.from_numpy(target)[None], top_k=int(mutual.sum())
+        )
+        if not bool(reg.ok[0]):
+            return motion @ target, f"{name}:pose"
+        return reg.transform[0].numpy(), f"{name}:pairs"

@@ -1,0 +1,140 @@
+"""The baselines: the privileged oracle (the execution pipeline's ceiling) and IMOP's keyframes and in-order steps."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from signals import synthetic
+
+from manilong_ms.cli import generate
+from manilong_ms.datasets import env_and_planner
+from manilong_ms.decompose import keyframes
+from manilong_ms.demos import DemoError, load_demo
+from manilong_ms.eval.rollout import Protocol, run_episode
+from manilong_ms.geometry import pose_matrix, yaw_shift
+from manilong_ms.observation import Observation, Segmentation
+from manilong_ms.policy import policy_factory
+from manilong_ms.policy.imop import ImopPolicy, keyframe_decisions
+from manilong_ms.policy.oracle import OraclePolicy
+
+STACK, DRAWER = "ManiLong-StackBlocks-v1", "ManiLong-PutItemInDrawer-v1"
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("oneshot")
+    for task in (STACK, DRAWER):
+        generate(task, num_demos=1, split="oneshot", out=out)
+    return {task: out / task / "oneshot" / "episode_000000.h5" for task in (STACK, DRAWER)}
+
+
+def test_keyframes_are_gripper_changes_stops_and_the_end():
+    command, _, qvel, events = synthetic([(20, 6, 15), (20, 6, 15)])
+    found = keyframes(command, qvel)
+    is_open = np.concatenate([[True], command >= 0])
+    changes = [t for t in range(1, len(is_open)) if is_open[t] != is_open[t - 1]]
+    assert len(changes) == 4 and set(changes) <= set(found), "every gripper change is a keyframe"
+    assert found[-1] == len(command), "the last frame is a keyframe"
+    stops = [t for t in found if t not in changes and t != len(command)]
+    assert stops and all(np.allclose(qvel[t], 0, atol=0.1) for t in stops), "the others are where the arm stops"
+    moving = np.full((len(command) + 1, 7), 0.5)
+    assert keyframes(np.ones(len(command)), moving) == [len(command)], "a steady motion has only its end"
+    with pytest.raises(ValueError, match="signals disagree"):
+        keyframes(command, qvel[:-3])
+
+
+def test_policies_are_known_by_name_and_unknown_ones_are_rejected():
+    assert policy_factory("oracle") is OraclePolicy and OraclePolicy.privileged
+    assert not ImopPolicy.privileged and not ImopPolicy.routes
+    with pytest.raises(ValueError, match="unknown policy 'perfect'"):
+        policy_factory("perfect")
+
+
+@pytest.mark.slow
+def test_demos_record_their_variation_and_evaluation_layouts_keep_it(demos):
+    demo = load_demo(demos[DRAWER])
+    assert set(demo.reset_options) == {"variation"}
+    assert all("poses" in f and "item" in f["poses"] for f in demo.decisions)
+    env, planner = env_and_planner(DRAWER, video=False)
+    for trial in range(3):
+        run_episode(env, planner, policy_factory("replay")(), demo, DRAWER, 0, trial, Protocol(1, 3, budget=1))
+        assert int(env.unwrapped.variation[0]) == demo.reset_options["variation"]
+
+
+@pytest.mark.slow
+def test_the_oracle_regions_are_the_objects_each_motion_works_on(demos):
+    oracle = OraclePolicy()
+    demo = load_demo(demos[STACK])
+    oracle.reset(demo)
+    labels = [f["label"] for f in demo.decisions]
+    names = set(demo.decisions[0]["poses"])
+    for k in range(4):
+        assert oracle.region(labels.index(f"above_cube_{k}"), names) == f"target_cube_{k}"
+        expected = "target_pad" if k == 0 else f"target_cube_{k - 1}"
+        assert oracle.region(labels.index(f"above_pad_{k}"), names) == expected
+
+
+@pytest.mark.slow
+def test_the_oracle_pose_follows_a_rigid_motion_of_the_scene(demos):
+    """Move the whole demo scene by a known yaw and shift: the oracle's action moves with it (equivariance)."""
+    oracle = OraclePolicy()
+    demo = load_demo(demos[STACK])
+    oracle.reset(demo)
+    k = [f["label"] for f in demo.decisions].index("above_cube_1")
+    frame = demo.decisions[k]
+    T = yaw_shift(torch.tensor([0.6], dtype=torch.float64), torch.tensor([[0.05, -0.03]], dtype=torch.float64))[0]
+    T = T.numpy()
+    xyz = frame["xyz"].astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    poses = {}
+    for name, p in frame["poses"].items():
+        moved = T @ pose_matrix(torch.from_numpy(p)).numpy()
+        w, x, y, z = _quat(moved[:3, :3])
+        poses[name] = np.array([*moved[:3, 3], w, x, y, z])
+    tcp = T @ oracle.table["tcp"][k].double().numpy()
+    obs = Observation(xyz.astype(np.float32), frame["rgb"], np.zeros(9), tcp, 0.08)
+    seg = Segmentation(frame["seg"], demo.id_map, poses)
+    oracle.decision = k
+    action = oracle.act(obs, seg)
+    expected = T @ oracle.table["action"][k].double().numpy()
+    assert oracle.references[-1] == "target_cube_1:pairs"
+    assert np.abs(action.pose[:3, 3] - expected[:3, 3]).max() < 2e-3
+    assert np.allclose(action.pose[:3, :3], expected[:3, :3], atol=5e-3)
+    # a demo recorded without the object poses cannot drive the oracle
+    frames = [{key: v for key, v in f.items() if key != "poses"} for f in demo.decisions]
+    stripped = dataclasses.replace(demo, decisions=frames)
+    with pytest.raises(DemoError, match="object poses"):
+        OraclePolicy().reset(stripped)
+
+
+def _quat(R: np.ndarray) -> tuple[float, float, float, float]:
+    import roma
+
+    x, y, z, w = roma.rotmat_to_unitquat(torch.from_numpy(R)).tolist()
+    return w, x, y, z
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", [STACK, DRAWER])
+def test_the_oracle_solves_most_new_layouts(demos, task):
+    """With perception replaced by ground truth, planning and execution must carry the demo to success."""
+    env, planner = env_and_planner(task, video=False)
+    demo = load_demo(demos[task])
+    results = [run_episode(env, planner, OraclePolicy(), demo, task, 0, t, Protocol(1, 4)) for t in range(4)]
+    assert sum(r.success for r in results) >= 3, [r.failure for r in results]
+
+
+@pytest.mark.slow
+def test_imop_steps_through_the_keyframes_in_order_and_then_stops(demos):
+    demo = load_demo(demos[DRAWER])
+    frames = keyframe_decisions(demo)
+    assert frames[0] == 0 and frames[-1] == len(demo.decisions) - 1 and frames == sorted(set(frames))
+    env, planner = env_and_planner(DRAWER, video=False)
+    imop = ImopPolicy()
+    assert imop.name == "imop" and not hasattr(imop, "router_net") and not imop.positioning
+    imop.reset(demo)
+    env.reset(seed=5, options=demo.reset_options)
+    obs, _ = env.unwrapped.observe()
+    steps = [imop.act(obs).demo_step for _ in range(len(frames) - 1)]
+    assert steps == list(range(len(frames) - 1))
+    assert imop.act(obs) is None
