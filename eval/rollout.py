@@ -362,7 +362,7 @@ class EvalBench:
 
     task: str = "ManiLong-StackBlocks-v1"
     data: Path | None = None
-    policies: tuple[str, ...] = ("manilong", "replay")
+    policies: tuple[str, ...] = ("manilong", "imop", "replay", "oracle")
     episodes: int = 2
     workers: int = 1
     json: bool = False

@@ -220,8 +220,9 @@ def demo(
     out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1", trials: int = 3, workers: int = 2
 ) -> None:
     """The main job, offline: one demonstration of an unseen long-horizon task (video and a picture of its first
-    fused point cloud), then ManiLong-Shot (the committed tiny checkpoints) and the replay baseline imitating it on
-    TRIALS new layouts, a report with the success rates, and a video of an evaluation episode of each policy."""
+    fused point cloud), then ManiLong-Shot (the committed tiny checkpoints), the replay baseline and the privileged
+    oracle (the execution pipeline's ceiling) imitating it on TRIALS new layouts, a report with the success rates,
+    and a video of an evaluation episode of each policy."""
     from manilong_ms.demos import episode_name, load_demo
     from manilong_ms.eval.report import render
     from manilong_ms.visualize import plot_point_cloud
@@ -241,7 +242,7 @@ def demo(
     mp4 = split_dir / f"{episode_name(0)}.mp4"
     print(f"demonstration: {h5}\nvideo: {mp4 if mp4.exists() else '(not written)'}\npoint cloud: {png}")
     runs = []
-    for policy in ("manilong", "replay"):
+    for policy in ("manilong", "replay", "oracle"):
         runs.append(Path(out) / "eval" / policy)
         evaluate(policy, runs[-1], Path(out), tasks=[task], seeds=1, trials=trials, workers=workers, videos=1)
     render(runs, Path(out) / "eval")

@@ -199,7 +199,7 @@ def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
     data = demo_path.parent.parent.parent
     report = EvalBench(task=TASK, data=data, episodes=1).run()
     rows = {r["policy"]: r for r in report["rows"]}
-    assert sorted(rows) == ["manilong", "replay"]
+    assert sorted(rows) == ["imop", "manilong", "oracle", "replay"]
     for r in rows.values():
         assert r["episodes"] == 1 and r["episodes_per_minute"] > 0
         assert set(r["seconds_per_decision"]) == {"observe", "policy", "planning", "execution"}
