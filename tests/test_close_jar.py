@@ -110,10 +110,3 @@ def test_a_held_lid_on_the_jar_does_not_count(env):
     outcome = run_solver(env, 0, on_decision=record)
     assert at_release == dict(success=False, lid_on_jar=True), "the lid is on the jar but still grasped"
     assert outcome.success, "released, it must count"
-
-
-@pytest.mark.slow
-def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
-    outcomes = [run_solver(env, seed) for seed in range(100, 120)]
-    solved = sum(o.success for o in outcomes)
-    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]

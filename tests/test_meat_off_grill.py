@@ -127,10 +127,3 @@ def test_a_meat_held_in_the_volume_does_not_count(env):
     outcome = run_solver(env, 4, options=dict(variation=1), on_decision=on_decision)
     assert seen["meat_in_volume"].all() and not seen["success"].any(), "a grasped meat must not succeed"
     assert outcome.success, outcome.failure
-
-
-@pytest.mark.slow
-def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
-    outcomes = [run_solver(env, seed) for seed in range(100, 120)]
-    solved = sum(o.success for o in outcomes)
-    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]

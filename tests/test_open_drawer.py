@@ -8,7 +8,6 @@ import torch
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.assets.drawer_chest import HANDLE_POSITIONS
 from manilong_ms.tasks.short_horizon.open_drawer import CHEST_XY, CHEST_XY_RANGE, CHEST_YAW, CHEST_YAW_RANGE
-from manilong_ms.tasks.solver import run_solver
 
 TASK = "ManiLong-OpenDrawer-v1"
 
@@ -100,10 +99,3 @@ def test_task_state_handle_is_on_the_chosen_drawer_and_moves_with_it(env):
     _open(env, 1, 0.2)
     moved = u.task_state()["handle"].p
     np.testing.assert_allclose(moved, expected + 0.2 * np.array([-s, c, 0.0]), atol=1e-5)
-
-
-@pytest.mark.slow
-def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
-    outcomes = [run_solver(env, seed) for seed in range(100, 120)]
-    solved = sum(o.success for o in outcomes)
-    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]

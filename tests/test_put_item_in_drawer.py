@@ -7,7 +7,6 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 
 import manilong_ms.tasks  # noqa: F401
-from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.assets.drawer_chest import DRAWER_HEIGHT, DRAWER_WIDTH, drawer_center, leg_positions
 from manilong_ms.tasks.base import ROBOT_BASE, TABLE_CENTER, TABLE_HALF_SIZE
 from manilong_ms.tasks.long_horizon.put_item_in_drawer import (
@@ -24,7 +23,6 @@ from manilong_ms.tasks.long_horizon.put_item_in_drawer import (
     drawer_floor,
 )
 from manilong_ms.tasks.registry import get_task
-from manilong_ms.tasks.solver import run_solver
 
 TASK = "ManiLong-PutItemInDrawer-v1"
 
@@ -158,25 +156,3 @@ def test_task_state_has_the_cube_and_the_chosen_handle(env):
     np.testing.assert_allclose(state["item"].p, u.item.pose.p[0].numpy(), atol=1e-6)
     handle = chest_local(env, state["handle"].p.tolist())
     assert handle[2] > 0.4 and handle[1] > 0.2, "the top drawer's handle, on the chest front"
-
-
-@pytest.mark.slow
-def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
-    env.reset(seed=100)
-    planner = MotionPlanner.for_env(env)  # one planner for all episodes, as ``manilong solve`` and demos use it
-    outcomes = [run_solver(env, seed, planner=planner) for seed in range(100, 120)]
-    solved = sum(o.success for o in outcomes)
-    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]
-
-
-@pytest.mark.slow
-def test_a_seed_reproduces_the_solved_episode(env):
-    first = run_solver(env, 4)
-    a = env.unwrapped.item.pose.raw_pose.clone()
-    run_solver(env, 6)
-    again = run_solver(env, 4)
-    b = env.unwrapped.item.pose.raw_pose.clone()
-    # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets,
-    # so the settling at the end of a move can take a step more or less
-    assert first.success and again.success and abs(first.steps - again.steps) <= 5
-    torch.testing.assert_close(a[:, :3], b[:, :3], atol=5e-3, rtol=0)

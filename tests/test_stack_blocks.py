@@ -5,7 +5,6 @@ from mani_skill.utils.structs.pose import Pose
 
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.tasks.long_horizon.stack_blocks import CUBE_HALF, PAD_HALF
-from manilong_ms.tasks.solver import run_solver
 
 TASK = "ManiLong-StackBlocks-v1"
 
@@ -80,25 +79,3 @@ def test_variation_option_sets_colour(env):
     assert int(env.unwrapped.variation[0]) == 4
     with pytest.raises(ValueError, match="out of range"):
         env.reset(seed=0, options=dict(variation=99))
-
-
-@pytest.mark.slow
-def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
-    outcomes = [run_solver(env, seed) for seed in range(100, 120)]
-    solved = sum(o.success for o in outcomes)
-    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]
-
-
-@pytest.mark.slow
-def test_a_seed_reproduces_the_whole_episode(env):
-    def final_poses(seed):
-        outcome = run_solver(env, seed)
-        return outcome, torch.cat([c.pose.raw_pose for c in env.unwrapped.cubes])
-
-    first, a = final_poses(3)
-    run_solver(env, 5)
-    again, b = final_poses(3)
-    # the same plan step for step; PhysX CPU keeps contact caches across resets, so the end state agrees to
-    # within a millimetre rather than bit for bit
-    assert first.success == again.success and first.steps == again.steps
-    torch.testing.assert_close(a, b, atol=5e-3, rtol=0)

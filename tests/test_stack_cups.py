@@ -8,7 +8,6 @@ import manilong_ms.tasks  # noqa: F401
 from manilong_ms.assets.colors import COLORS
 from manilong_ms.assets.cups import NEST_STEP
 from manilong_ms.tasks.long_horizon.stack_cups import CUP_MIN_DIST, SPAWN_HIGH, SPAWN_LOW
-from manilong_ms.tasks.solver import run_solver
 
 TASK = "ManiLong-StackCups-v1"
 
@@ -110,10 +109,3 @@ def test_success_needs_both_cups_in_the_base_cup(env):
     env.reset(seed=2)
     _nest(env, [u.base_cup, u.cups[2]], u.cups[0])
     assert not u.evaluate()["success"].any(), "nesting in the wrong cup does not count"
-
-
-@pytest.mark.slow
-def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
-    outcomes = [run_solver(env, seed) for seed in range(100, 120)]
-    solved = sum(o.success for o in outcomes)
-    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]

@@ -7,12 +7,10 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 
 import manilong_ms.tasks  # noqa: F401
-from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.assets.drawer_chest import drawer_center
 from manilong_ms.tasks.long_horizon.put_item_in_drawer import CHEST_TOP, CUBE_HALF, TOP_ITEM_XY, drawer_floor
 from manilong_ms.tasks.long_horizon.take_item_out_of_drawer import ITEM_IN_DRAWER_Y, TOP_REGION_CENTER, TOP_REGION_HALF
 from manilong_ms.tasks.registry import get_task
-from manilong_ms.tasks.solver import run_solver
 
 TASK = "ManiLong-TakeItemOutOfDrawer-v1"
 
@@ -111,25 +109,3 @@ def test_success_is_the_cube_on_top_of_the_chest(env):
     assert not u.evaluate()["success"].any(), "inside the top drawer is not on top of the chest"
     place_item(env, u.drawers[k], [0.0, 0.0, floor + 3 * CUBE_HALF + 0.03])
     assert not u.evaluate()["success"].any(), "nor is a cube high up inside the top drawer"
-
-
-@pytest.mark.slow
-def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
-    env.reset(seed=100)
-    planner = MotionPlanner.for_env(env)  # one planner for all episodes, as ``manilong solve`` and demos use it
-    outcomes = [run_solver(env, seed, planner=planner) for seed in range(100, 120)]
-    solved = sum(o.success for o in outcomes)
-    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]
-
-
-@pytest.mark.slow
-def test_a_seed_reproduces_the_solved_episode(env):
-    first = run_solver(env, 4)
-    a = env.unwrapped.item.pose.raw_pose.clone()
-    run_solver(env, 6)
-    again = run_solver(env, 4)
-    b = env.unwrapped.item.pose.raw_pose.clone()
-    # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets,
-    # so the settling at the end of a move can take a step more or less
-    assert first.success and again.success and abs(first.steps - again.steps) <= 5
-    torch.testing.assert_close(a[:, :3], b[:, :3], atol=5e-3, rtol=0)

@@ -4,7 +4,9 @@ import gymnasium as gym
 import pytest
 import torch
 
+from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.tasks import TASKS
+from manilong_ms.tasks.solver import run_solver
 
 
 def _flat_state(env) -> torch.Tensor:
@@ -34,3 +36,28 @@ def test_metadata_matches_the_papers_levels(env):
     info = env.unwrapped.info()
     expected = {"SH": 3, "LH-1": 6, "LH-2": 9, "LH-3": 12}
     assert info.num_interactions == expected[info.level] and info.num_variations >= 1
+
+
+@pytest.mark.slow
+def test_solver_succeeds_on_at_least_18_of_20_seeds(env):
+    env.reset(seed=100)
+    planner = MotionPlanner.for_env(env)  # one planner for all episodes, as ``manilong solve`` and demos use it
+    outcomes = [run_solver(env, seed, planner=planner) for seed in range(100, 120)]
+    solved = sum(o.success for o in outcomes)
+    assert solved >= 18, [(100 + i, o.failure) for i, o in enumerate(outcomes) if not o.success]
+
+
+@pytest.mark.slow
+def test_a_seed_reproduces_the_solved_episode(env):
+    def final_poses(seed):
+        outcome = run_solver(env, seed)
+        objects = env.unwrapped.graspable_objects().values()
+        return outcome, torch.cat([o.pose.raw_pose[:, :3] for o in objects])
+
+    first, a = final_poses(4)
+    run_solver(env, 6)
+    again, b = final_poses(4)
+    # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets,
+    # so the settling at the end of a move can take a step more or less and the end state agrees to millimetres
+    assert first.success and again.success and abs(first.steps - again.steps) <= 5
+    torch.testing.assert_close(a, b, atol=5e-3, rtol=0)
