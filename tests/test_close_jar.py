@@ -47,28 +47,6 @@ def test_success_is_false_at_reset_and_jars_stay_in_their_region(env):
     assert {v % 2 for v in variations} == {0, 1}, "both jars should be targets"
 
 
-def test_zero_actions_never_succeed(env):
-    env.reset(seed=0)
-    hold = env.unwrapped.agent.robot.get_qpos()[0, :8].clone()
-    hold[7] = 1.0
-    for _ in range(50):
-        _, _, _, _, info = env.step(hold)
-        assert not info["success"].any()
-
-
-def test_same_seed_same_initial_poses_and_different_seeds_differ(env):
-    def poses(seed):
-        env.reset(seed=seed)
-        u = env.unwrapped
-        return torch.cat([j.pose.raw_pose for j in u.jars] + [u.lid.pose.raw_pose]), int(u.variation[0])
-
-    a, va = poses(7)
-    b, vb = poses(7)
-    c, _ = poses(8)
-    assert torch.equal(a, b) and va == vb
-    assert not torch.allclose(a, c)
-
-
 def test_variation_colours_the_target_jar(env):
     u = env.unwrapped
     for variation in (4, 7):

@@ -73,19 +73,6 @@ def test_zero_actions_never_succeed_and_the_meats_stay_on_the_grate(env):
         assert (_meat_poses(env)[:, 2] > GRILL.height).all()
 
 
-def test_same_seed_same_initial_poses_and_different_seeds_differ(env):
-    def poses(seed):
-        env.reset(seed=seed)
-        u = env.unwrapped
-        return torch.cat([_meat_poses(env), u.grill.pose.raw_pose]), int(u.variation[0])
-
-    a, va = poses(7)
-    b, vb = poses(7)
-    c, _ = poses(8)
-    assert torch.equal(a, b) and va == vb
-    assert not torch.allclose(a, c)
-
-
 def test_success_detects_the_chosen_meat_in_the_volume(env):
     u = env.unwrapped
     vx, vy = VOLUME_CENTER[0], VOLUME_CENTER[1]

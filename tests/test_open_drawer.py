@@ -59,18 +59,6 @@ def test_zero_actions_never_succeed_and_leave_the_drawers_shut():
         e.close()
 
 
-def test_same_seed_same_initial_chest_pose_and_different_seeds_differ(env):
-    def pose(seed):
-        env.reset(seed=seed)
-        return env.unwrapped.chest.pose.raw_pose.clone(), int(env.unwrapped.variation[0])
-
-    a, va = pose(7)
-    b, vb = pose(7)
-    c, _ = pose(8)
-    assert torch.equal(a, b) and va == vb
-    assert not torch.allclose(a, c)
-
-
 def test_success_detects_the_chosen_drawer_pulled_out(env):
     u = env.unwrapped
     for chosen in range(3):

@@ -63,18 +63,6 @@ def test_zero_actions_never_succeed_and_the_cups_stand_still(env):
     assert (torch.stack([c.pose.p[0] for c in u.cups]) - start).abs().max() < 1e-3, "cups must stand stably"
 
 
-def test_same_seed_same_initial_poses_and_different_seeds_differ(env):
-    def poses(seed):
-        env.reset(seed=seed)
-        return torch.cat([c.pose.raw_pose for c in env.unwrapped.cups]), int(env.unwrapped.variation[0])
-
-    a, va = poses(7)
-    b, vb = poses(7)
-    c, _ = poses(8)
-    assert torch.equal(a, b) and va == vb
-    assert not torch.allclose(a, c)
-
-
 def test_variation_colours_the_base_cup(env):
     u = env.unwrapped
     env.reset(seed=0, options=dict(variation=6))

@@ -32,6 +32,15 @@ def test_same_seed_same_initial_state_and_different_seeds_differ(env):
     assert not torch.allclose(a, c)
 
 
+def test_holding_still_never_succeeds(env):
+    env.reset(seed=0)
+    hold = env.unwrapped.agent.robot.get_qpos()[0, :8].clone()
+    hold[7] = 1.0  # arm targets where it stands, gripper open
+    for _ in range(50):
+        _, _, _, _, info = env.step(hold)
+        assert not info["success"].any()
+
+
 def test_metadata_matches_the_papers_levels(env):
     info = env.unwrapped.info()
     expected = {"SH": 3, "LH-1": 6, "LH-2": 9, "LH-3": 12}
