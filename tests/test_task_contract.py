@@ -64,9 +64,11 @@ def test_a_seed_reproduces_the_solved_episode(env):
         return outcome, torch.cat([o.pose.raw_pose[:, :3] for o in objects])
 
     first, a = final_poses(4)
-    run_solver(env, 6)
+    _, other = final_poses(6)
     again, b = final_poses(4)
-    # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets,
-    # so the settling at the end of a move can take a step more or less and the end state agrees to millimetres
+    # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets, so
+    # the settling at the end of a move can take a step more or less and the end state agrees to within a
+    # centimetre (stacked cups settle the most), while another seed ends elsewhere
     assert first.success and again.success and abs(first.steps - again.steps) <= 5
-    torch.testing.assert_close(a, b, atol=5e-3, rtol=0)
+    torch.testing.assert_close(a, b, atol=1e-2, rtol=0)
+    assert (a - other).abs().max() > 0.03
