@@ -204,3 +204,14 @@ def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
         assert r["episodes"] == 1 and r["episodes_per_minute"] > 0
         assert set(r["seconds_per_decision"]) == {"observe", "policy", "planning", "execution"}
     assert rows["manilong"]["seconds_per_decision"]["policy"] > rows["replay"]["seconds_per_decision"]["policy"]
+
+
+def test_the_committed_slice_results_render(tmp_path):
+    """The README's table comes from results/slice-oneshot; the stored results.json files still render."""
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent / "results" / "slice-oneshot"
+    text = render([root / p for p in ("manilong", "imop", "replay", "oracle")], tmp_path)
+    assert "| task | level | manilong | imop | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
+    assert text.count("| ManiLong-") == 8, "4 tasks in the success table and 4 in the interactions table"
+    assert "Episodes per run: manilong 500, imop 500, replay 500, oracle (privileged) 500" in text

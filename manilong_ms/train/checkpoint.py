@@ -8,8 +8,6 @@ validation metrics: what a policy loads), ``metrics.csv`` and ``metrics.json``.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import torch
@@ -17,6 +15,7 @@ from torch import nn
 
 import manilong_ms
 import manilong_ms.assets
+from manilong_ms.cache import atomic_path
 
 FORMAT = "manilong-ms checkpoint v1"
 CHECKPOINTS = Path(manilong_ms.assets.__file__).resolve().parent / "checkpoints"
@@ -30,16 +29,8 @@ class CheckpointError(RuntimeError):
 
 def save_checkpoint(path: Path, state: dict) -> None:
     """``state`` plus the format tag and package version, through a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(dict(state, format=FORMAT, package_version=manilong_ms.__version__), tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def load_checkpoint(path: Path, required: tuple[str, ...] = ("model", "network", "config")) -> dict:

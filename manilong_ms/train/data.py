@@ -20,8 +20,6 @@ manifest checksum.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +28,7 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from manilong_ms.cache import atomic_write_text
+from manilong_ms.cache import atomic_path, atomic_write_text
 from manilong_ms.datasets import MANIFEST, file_sha256
 from manilong_ms.decompose import Phase, decompose_rules
 from manilong_ms.demos import Demo, load_demo
@@ -126,11 +124,8 @@ def _sh_tasks(manifest: dict) -> list[str]:
 
 
 def _atomic_torch_save(obj: object, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _build_shard(dataset: Path, task: str, task_index: int, episodes: list[dict], every: int) -> dict:
