@@ -202,3 +202,14 @@ def poses_near(a: np.ndarray, b: np.ndarray, distance: float = 0.003, degrees: f
     cos = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2
     angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
     return float(np.linalg.norm(a[:3, 3] - b[:3, 3])) < distance and angle < degrees
+
+
+def mutual_nearest(a: torch.Tensor, b: torch.Tensor, radius: float) -> torch.Tensor:
+    """(K, 2) index pairs (i into a (N, 3), j into b (M, 3)) of points that are each other's nearest neighbour and
+    closer than ``radius``; empty when either cloud is."""
+    if len(a) == 0 or len(b) == 0:
+        return torch.zeros(0, 2, dtype=torch.long)
+    d = torch.cdist(a, b)
+    nearest, back = d.argmin(1), d.argmin(0)
+    mutual = (back[nearest] == torch.arange(len(a))) & (d.min(1).values < radius)
+    return torch.stack([torch.nonzero(mutual)[:, 0], nearest[mutual]], 1)

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from manilong_ms.demos import Demo
-from manilong_ms.geometry import pose_matrix
+from manilong_ms.geometry import mutual_nearest, pose_matrix
 
 
 class LabelError(ValueError):
@@ -94,8 +94,6 @@ def label_pair(a: Demo, b: Demo, k: int, radius: float = 0.05) -> PairLabel:
         raise LabelError(f"no segment of frame {k} has a same-class partner in the other demo")
     disp, name_a, name_b, ma, mb = best
     ia, ib = np.nonzero(ma)[0], np.nonzero(mb)[0]
-    d = torch.cdist(pa[ia], pb[ib])
-    nn_ab, nn_ba = d.argmin(1), d.argmin(0)
-    mutual = (nn_ba[nn_ab] == torch.arange(len(ia))) & (d.min(1).values < radius)
-    pairs = np.stack([ia[mutual.numpy()], ib[nn_ab[mutual].numpy()]], 1)
+    nn = mutual_nearest(pa[ia], pb[ib], radius).numpy()
+    pairs = np.stack([ia[nn[:, 0]], ib[nn[:, 1]]], 1)
     return PairLabel(k, fa["label"], name_a, name_b, disp, candidates, ma, mb, pairs)

@@ -27,7 +27,13 @@ import numpy as np
 import torch
 
 from manilong_ms.demos import Demo, DemoError
-from manilong_ms.geometry import pose_from_correspondence, pose_matrix, poses_near, transform_points
+from manilong_ms.geometry import (
+    mutual_nearest,
+    pose_from_correspondence,
+    pose_matrix,
+    poses_near,
+    transform_points,
+)
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy, demo_table
@@ -54,6 +60,9 @@ class OraclePolicy(Policy):
                 f"{demo.seed} lacks them at frames {missing[:5]} (recorded before they were kept: regenerate it)"
             )
         self.demo, self.table, self.decision = demo, demo_table(demo), 0
+        actions, tcps = self.table["action"].double().numpy(), self.table["tcp"].double().numpy()
+        self.gripper_only = [poses_near(a, t) for a, t in zip(actions, tcps, strict=True)]
+        """per frame: its action is its own TCP pose (only the gripper moves)"""
         self.references: list[str] = []
         """per decision: what the action was carried by (``hold``, ``gripper``, or ``<segment>:<pairs|pose>``)"""
 
@@ -64,7 +73,7 @@ class OraclePolicy(Policy):
         self.decision += 1
         target = self.table["action"][k].double().numpy()
         collision = bool(self.table["collision"][k])
-        if self._gripper_only(k):
+        if self.gripper_only[k]:
             pose, reference = obs.tcp_pose, "hold"
         elif not collision:
             tcp = self.table["tcp"][k].double().numpy()
@@ -79,14 +88,11 @@ class OraclePolicy(Policy):
             demo_step=k,
         )
 
-    def _gripper_only(self, k: int) -> bool:
-        return poses_near(self.table["action"][k].double().numpy(), self.table["tcp"][k].double().numpy())
-
     def contact(self, k: int) -> np.ndarray:
         """Where the interaction that frame k's motion leads to happens: the TCP pose of the next gripper-only frame
         if only motions without collision checking lie between, else frame k's action pose."""
         for j in range(k + 1, len(self.table) - 1):
-            if self._gripper_only(j):
+            if self.gripper_only[j]:
                 return self.table["tcp"][j].double().numpy()
             if bool(self.table["collision"][j]):
                 break
@@ -129,18 +135,11 @@ class OraclePolicy(Policy):
         live_ids = [i for i, (n, _) in seg.id_map.items() if n == name]
         src = torch.from_numpy(frame["xyz"][np.isin(frame["seg"], demo_ids)].astype(np.float64))
         dst = torch.from_numpy(np.asarray(obs.xyz)[np.isin(seg.ids, live_ids)].astype(np.float64))
-        if len(src) < MIN_PAIRS or len(dst) < MIN_PAIRS:
-            return motion @ target, f"{name}:pose"
-        d = torch.cdist(transform_points(torch.from_numpy(motion), src), dst)
-        nearest, back = d.argmin(1), d.argmin(0)
-        mutual = (back[nearest] == torch.arange(len(src))) & (d.min(1).values < RADIUS)
-        if int(mutual.sum()) < MIN_PAIRS:
-            return motion @ target, f"{name}:pose"
-        corr = torch.zeros(1, len(src), len(dst), dtype=torch.float64)
-        corr[0, torch.nonzero(mutual)[:, 0], nearest[mutual]] = 1.0
-        reg = pose_from_correspondence(
-            src[None], dst[None], corr, torch.from_numpy(target)[None], top_k=int(mutual.sum())
-        )
-        if not bool(reg.ok[0]):
-            return motion @ target, f"{name}:pose"
-        return reg.transform[0].numpy(), f"{name}:pairs"
+        pairs = mutual_nearest(transform_points(torch.from_numpy(motion), src), dst, RADIUS)
+        if len(pairs) >= MIN_PAIRS:
+            corr = torch.zeros(1, len(src), len(dst), dtype=torch.float64)
+            corr[0, pairs[:, 0], pairs[:, 1]] = 1.0
+            reg = pose_from_correspondence(src[None], dst[None], corr, torch.from_numpy(target)[None], len(pairs))
+            if bool(reg.ok[0]):
+                return reg.transform[0].numpy(), f"{name}:pairs"
+        return motion @ target, f"{name}:pose"
