@@ -98,6 +98,31 @@ def _plots(results: list[dict], tasks: list[str], out: Path) -> None:
     plt.close(fig)
 
 
+def _variation_table(results: list[dict], tasks: list[str], names: list[str]) -> list[str]:
+    """Success per task variation (runs with ``--all-variations``); nothing when every run has one per task."""
+    from manilong_ms.tasks.registry import get_task
+
+    if all(len(r["tasks"][t].get("per_variation", {})) <= 1 for r in results for t in r["tasks"]):
+        return []
+    lines = [
+        "",
+        "Success per task variation (%, each with its own demonstration, all seeds pooled):",
+        "",
+        "| task | variation | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for task in tasks:
+        found = sorted({int(v) for r in results for v in r["tasks"].get(task, {}).get("per_variation", {})})
+        labels = get_task(task).info().variation_names
+        for v in found:
+            cells = []
+            for r in results:
+                rate = r["tasks"].get(task, {}).get("per_variation", {}).get(str(v))
+                cells.append("-" if rate is None else f"{100 * rate:.1f}")
+            lines.append(f"| {task} | {v} ({labels[v]}) | " + " | ".join(cells) + " |")
+    return lines
+
+
 def render(runs: list[Path], out: Path) -> str:
     """Writes ``out/report.md``, ``out/success.png`` and ``out/interactions.png`` for the given run folders; returns
     the markdown. Privileged runs (the oracle) are labelled so and left out of the average rank."""
@@ -149,6 +174,7 @@ def render(runs: list[Path], out: Path) -> str:
                 "-" if not row else f"{row['interactions_mean']:.2f} ({row['planner_failures']}/{row['episodes']})"
             )
         lines.append(f"| {task} | {needs} | " + " | ".join(cells) + " |")
+    lines += _variation_table(results, tasks, names)
     lines += [
         "",
         "Episodes per run: "

@@ -2,7 +2,10 @@
 
 Protocol (the paper's, configurable): per task ``seeds`` x ``trials`` episodes; episode (s, t) uses the layout seed
 ``episode_seed("eval", s * trials + t)``, disjoint from the demonstration's (``oneshot`` split) and from the
-training data; the demonstration's variation is kept; at most ``budget`` decisions (25 SH, 50 LH). Each decision:
+training data; the demonstration's variation is kept; at most ``budget`` decisions (25 SH, 50 LH). With
+``all_variations`` every variation of a task is evaluated with its own demonstration (``variations`` split,
+episode v shows variation v), each on the same ``seeds`` x ``trials`` layout seeds, and a seed's rate pools the
+variations. Each decision:
 observe (point cloud; the segmentation only for the privileged oracle), act, plan to the pose, follow the plan, set
 the gripper. Planning takes the collision flag from the action (a linear Cartesian motion when it is off), leaves
 what the gripper holds out of the obstacles and, with the gripper open, offers the pose and its half turn about the
@@ -48,7 +51,9 @@ class Protocol:
     budget: int = 0
     """decisions per episode (0: 25 for SH tasks, 50 for LH tasks)"""
     videos: int = 0
-    """episodes per task (the first trials of seed 0) also written as mp4 to ``out/videos``"""
+    """episodes per task (the first trials of seed 0, first variation) also written as mp4 to ``out/videos``"""
+    all_variations: bool = False
+    """every variation of each task, one demonstration each (else the one demonstration's variation only)"""
 
 
 @dataclass
@@ -63,6 +68,8 @@ class EpisodeResult:
     interactions: int
     """physical interactions completed: 3 per object grasped and released again, 2 for one still held"""
     planner_failures: int
+    variation: int | None = None
+    """the task variation (the demonstration's)"""
     failure: str = ""
     seconds: float = 0.0
     timing: dict = field(default_factory=lambda: dict.fromkeys(TIMING, 0.0))
@@ -96,7 +103,7 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
     budget = protocol.budget or DEFAULT_BUDGET[get_task(task).level[:2]]
     env_seed = episode_seed("eval", seed * protocol.trials + trial)
     start = time.perf_counter()
-    result = EpisodeResult(task, policy.name, seed, trial, env_seed, False, 0, 0, 0)
+    result = EpisodeResult(task, policy.name, seed, trial, env_seed, False, 0, 0, 0, demo.reset_options["variation"])
     held: tuple[str, ...] = ()
     interactions = 0
     timing = result.timing
@@ -201,11 +208,12 @@ class _Frames(gym.Wrapper):
         return out
 
 
-def _episode_job(task: str, demo_path: str, seed: int, trial: int, protocol: Protocol, video_dir: str) -> dict:
+def _episode_job(task: str, demo_path: str, seed: int, trial: int, protocol: Protocol, video_dir: str | None) -> dict:
+    """One episode in a worker; ``video_dir``: where its mp4 goes (None: no video)."""
     from manilong_ms.datasets import env_and_planner
     from manilong_ms.demos import load_demo
 
-    video = seed == 0 and trial < protocol.videos
+    video = video_dir is not None
     env, planner = env_and_planner(task, video=video)
     if video:
         env = _Frames(env)
@@ -214,41 +222,71 @@ def _episode_job(task: str, demo_path: str, seed: int, trial: int, protocol: Pro
         _WORKER[key] = load_demo(Path(demo_path))
     result = run_episode(env, planner, _WORKER["policy"], _WORKER[key], task, seed, trial, protocol)
     if video and env.frames:
-        path = Path(video_dir) / f"{task}_seed{seed}_trial{trial}_{'success' if result.success else 'failure'}.mp4"
+        name = f"{task}_var{result.variation}_seed{seed}_trial{trial}_{'success' if result.success else 'failure'}"
+        path = Path(video_dir) / f"{name}.mp4"
         path.parent.mkdir(parents=True, exist_ok=True)
         imageio.mimwrite(path, env.frames, fps=20)
     return asdict(result)
 
 
-def finished(out: Path) -> dict[tuple[str, int, int], dict]:
-    """Episodes already in ``out/episodes.jsonl``, by (task, seed, trial)."""
+def finished(out: Path) -> dict[tuple[str, int | None, int, int], dict]:
+    """Episodes already in ``out/episodes.jsonl``, by (task, variation, seed, trial)."""
     path = out / "episodes.jsonl"
     if not path.exists():
         return {}
     rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    return {(r["task"], r["seed"], r["trial"]): r for r in rows}
+    return {(r["task"], r.get("variation"), r["seed"], r["trial"]): r for r in rows}
+
+
+def one_shot_demos(data: Path, task: str, all_variations: bool = False) -> dict[int, Path]:
+    """The demonstrations a task is evaluated with, by variation: ``data/<task>/oneshot/episode_000000.h5``, or
+    with ``all_variations`` one per variation from ``data/<task>/variations/``. Raises DemoError naming what is
+    missing."""
+    from manilong_ms.datasets import VARIATIONS
+    from manilong_ms.demos import DemoError, episode_name, load_demo
+    from manilong_ms.tasks.registry import get_task
+
+    count = get_task(task).info().num_variations
+    split, indices = (VARIATIONS, range(count)) if all_variations else ("oneshot", range(1))
+    paths = [data / task / split / f"{episode_name(k)}.h5" for k in indices]
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        raise DemoError(
+            f"{task}: {len(missing)} one-shot demonstration(s) missing, e.g. {missing[0]} "
+            f"(manilong generate --task {task} --split {split})"
+        )
+    demos = {}
+    for path in paths:
+        variation = load_demo(path).reset_options.get("variation")
+        if variation is None:
+            raise DemoError(f"{path} does not record its task variation (an older demo): regenerate it")
+        demos[variation] = path
+    return demos
 
 
 def evaluate_policy(
     policy_name: str,
     make_policy: Callable[[], object],
-    demos: dict[str, Path],
+    demos: dict[str, dict[int, Path]],
     out: Path,
     protocol: Protocol = Protocol(),
     workers: int = 1,
     config: dict | None = None,
     wandb_mode: str = "offline",
 ) -> dict:
-    """Runs every missing episode of ``demos`` (task -> its one demonstration), writes ``out/results.json`` and
-    logs the per-task success, a table and the videos to wandb (``wandb_mode``: offline, online or disabled)."""
+    """Runs every missing episode of ``demos`` (task -> variation -> its one demonstration, see
+    ``one_shot_demos``), writes ``out/results.json`` and logs the per-task success, a table and the videos to wandb
+    (``wandb_mode``: offline, online or disabled)."""
     out.mkdir(parents=True, exist_ok=True)
     done = finished(out)
+    videos = str(out / "videos")
     jobs = [
-        (task, str(path), s, t)
-        for task, path in demos.items()
+        (task, str(path), s, t, protocol, videos if s == 0 and t < protocol.videos and v == min(by_var) else None)
+        for task, by_var in demos.items()
+        for v, path in sorted(by_var.items())
         for s in range(protocol.seeds)
         for t in range(protocol.trials)
-        if (task, s, t) not in done
+        if (task, v, s, t) not in done
     ]
     threads = max(1, 2 // max(workers, 1))
     ctx = mp.get_context("spawn")
@@ -258,7 +296,7 @@ def evaluate_policy(
             max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(make_policy, threads)
         ) as pool,
     ):
-        futures = [pool.submit(_episode_job, *job, protocol, str(out / "videos")) for job in jobs]
+        futures = [pool.submit(_episode_job, *job) for job in jobs]
         for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
             row = fut.result()
             log.write(json.dumps(row) + "\n")
@@ -292,7 +330,9 @@ def log_to_wandb(results: dict, out: Path, mode: str, project: str = "manilong-m
     run.finish()
 
 
-def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: Protocol, config: dict) -> dict:
+def summarize(
+    policy: str, rows: list[dict], demos: dict[str, dict[int, Path]], protocol: Protocol, config: dict
+) -> dict:
     """The ``results.json`` document from per-episode rows."""
     import mani_skill
     import torch
@@ -302,7 +342,14 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
 
     tasks = {}
     for task in sorted(demos):
-        mine = [r for r in rows if r["task"] == task]
+        mine = [  # this protocol's episodes: a folder may also hold those of a larger or another variation's run
+            r
+            for r in rows
+            if r["task"] == task
+            and r.get("variation") in demos[task]
+            and r["seed"] < protocol.seeds
+            and r["trial"] < protocol.trials
+        ]
         per_seed = []
         for s in range(protocol.seeds):
             seed_rows = [r for r in mine if r["seed"] == s]
@@ -310,6 +357,11 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
                 per_seed.append(float(np.mean([r["success"] for r in seed_rows])))
         info = get_task(task).info()
         decisions = sum(r["decisions"] for r in mine)
+        per_variation = {}
+        for v in sorted(demos[task]):
+            oks = [r["success"] for r in mine if r.get("variation") == v]
+            if oks:
+                per_variation[str(v)] = float(np.mean(oks))
         tasks[task] = dict(
             level=info.level,
             num_interactions=info.num_interactions,
@@ -317,6 +369,7 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
             success_mean=float(np.mean(per_seed)) if per_seed else None,
             success_std=float(np.std(per_seed)) if per_seed else None,
             per_seed=per_seed,
+            per_variation=per_variation,
             interactions_mean=float(np.mean([min(r["interactions"], info.num_interactions) for r in mine]))
             if mine
             else None,
@@ -328,7 +381,7 @@ def summarize(policy: str, rows: list[dict], demos: dict[str, Path], protocol: P
             else None,
             seconds_per_episode=float(np.mean([r["seconds"] for r in mine])) if mine else None,
             failures=sorted({r["failure"].split(":")[0] for r in mine if r["failure"]}),
-            demo=str(demos[task]),
+            demos={str(v): str(p) for v, p in sorted(demos[task].items())},
         )
 
     def mean_of(keep) -> float | None:
@@ -376,15 +429,15 @@ class EvalBench:
         rows = []
         with tempfile.TemporaryDirectory() as tmp:
             data = Path(self.data) if self.data else Path(tmp)
-            demo = data / self.task / "oneshot" / "episode_000000.h5"
-            if not demo.exists():
+            if not (data / self.task / "oneshot" / "episode_000000.h5").exists():
                 generate(self.task, num_demos=1, split="oneshot", out=data)
+            demos = {self.task: one_shot_demos(data, self.task)}
             for policy in self.policies:
                 start = time.perf_counter()
                 results = evaluate_policy(
                     policy,
                     policy_factory(policy),
-                    {self.task: demo},
+                    demos,
                     Path(tmp) / policy,
                     Protocol(seeds=1, trials=self.episodes),
                     self.workers,

@@ -75,23 +75,32 @@ def solve(
 def generate(
     task: str | None = None,
     suite: Literal["slice"] | None = None,
-    num_demos: int = 10,
-    split: Literal["train", "oneshot"] = "train",
+    num_demos: int | None = None,
+    split: Literal["train", "oneshot", "variations"] = "train",
     out: Path = Path("demos"),
     workers: int = 1,
     point_clouds: bool = True,
     video: bool = False,
 ) -> None:
     """Record scripted demonstrations into OUT (resumable: finished episodes are skipped) and write
-    OUT/manifest.json. Either one TASK (NUM_DEMOS episodes of SPLIT) or a whole SUITE: ``slice`` is the
+    OUT/manifest.json. Either one TASK (NUM_DEMOS episodes of SPLIT; by default 10 of train, 1 of oneshot, and
+    one per task variation of variations, where episode k shows variation k) or a whole SUITE: ``slice`` is the
     vertical slice (100 demos of each short-horizon training task, one demo of each long-horizon task, and the
     long-horizon evaluation seeds). Episode k always uses the same seed; see manilong_ms.datasets."""
-    from manilong_ms.datasets import Job, Plan, slice_plan
+    from manilong_ms.datasets import VARIATIONS, Job, Plan, slice_plan
     from manilong_ms.datasets import generate as run
+    from manilong_ms.tasks.registry import get_task
 
     if (task is None) == (suite is None):
         raise SystemExit("manilong generate: give exactly one of --task or --suite")
-    plan = slice_plan() if suite == "slice" else Plan([Job(task, split, num_demos)])
+    if suite == "slice":
+        plan = slice_plan()
+    else:
+        variations = get_task(task).info().num_variations
+        count = num_demos if num_demos is not None else {"train": 10, "oneshot": 1, VARIATIONS: variations}[split]
+        if split == VARIATIONS and count > variations:
+            raise SystemExit(f"manilong generate: {task} has {variations} variations, not {count}")
+        plan = Plan([Job(task, split, count)])
     manifest = run(plan, out, workers=workers, point_clouds=point_clouds, video=video)
     print(
         json.dumps(
@@ -364,30 +373,24 @@ def evaluate(
     positioning: bool = True,
     decompose: Literal["rules", "vlm"] = "rules",
     videos: int = 1,
+    all_variations: bool = False,
     wandb_mode: Literal["offline", "online", "disabled"] = "offline",
 ) -> None:
     """One-shot evaluation of POLICY on TASKS (or the SUITE's long-horizon tasks), each imitating its one
-    demonstration DATA/<task>/oneshot/episode_000000.h5, SEEDS x TRIALS new layouts, at most BUDGET decisions
-    (0: 25 SH / 50 LH). CHECKPOINT: a folder holding region/, matcher/, router/ runs (default: the committed
-    tiny models). Writes OUT/results.json, OUT/episodes.jsonl and VIDEOS mp4s per task to OUT/videos; rerunning
-    skips finished episodes."""
+    demonstration DATA/<task>/oneshot/episode_000000.h5 (with ALL_VARIATIONS: every variation v, imitating
+    DATA/<task>/variations/episode_<v>.h5), SEEDS x TRIALS new layouts, at most BUDGET decisions (0: 25 SH /
+    50 LH). CHECKPOINT: a folder holding region/, matcher/, router/ runs (default: the committed tiny models).
+    Writes OUT/results.json, OUT/episodes.jsonl and VIDEOS mp4s per task to OUT/videos; rerunning skips finished
+    episodes."""
     from manilong_ms.datasets import SLICE_ONESHOT
-    from manilong_ms.demos import DemoError, load_demo
-    from manilong_ms.eval.rollout import Protocol, evaluate_policy
+    from manilong_ms.demos import DemoError
+    from manilong_ms.eval.rollout import Protocol, evaluate_policy, one_shot_demos
     from manilong_ms.policy import policy_factory
-    from manilong_ms.tasks.registry import get_task
 
     chosen = list(tasks or []) + (list(SLICE_ONESHOT) if suite == "slice" else [])
     if not chosen:
         raise DemoError("eval: give --tasks or --suite")
-    demos = {}
-    for task in chosen:
-        get_task(task)
-        demos[task] = data / task / "oneshot" / "episode_000000.h5"
-        if not demos[task].exists():
-            raise DemoError(f"no one-shot demonstration of {task}: {demos[task]} (manilong generate --split oneshot)")
-        if "variation" not in load_demo(demos[task]).reset_options:
-            raise DemoError(f"{demos[task]} does not record its task variation (an older demo): regenerate it")
+    demos = {task: one_shot_demos(data, task, all_variations) for task in chosen}
     make = policy_factory(policy, checkpoint, positioning, decompose)
     config = dict(
         policy=policy,
@@ -395,7 +398,7 @@ def evaluate(
         positioning=positioning,
         decompose=decompose,
     )
-    protocol = Protocol(seeds, trials, budget, videos)
+    protocol = Protocol(seeds, trials, budget, videos, all_variations)
     results = evaluate_policy(policy, make, demos, out, protocol, workers, config, wandb_mode)
     for task, row in results["tasks"].items():
         print(

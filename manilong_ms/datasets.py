@@ -8,6 +8,8 @@ Layout of a dataset folder::
 Splits are disjoint by construction: episode ``k`` of split ``s`` uses seed ``SPLIT_OFFSETS[s] + k``; when the
 solver fails on it, attempt ``a`` uses that plus ``a * ATTEMPT_STRIDE`` (so episode k of a task always gets
 the same seed, and failed attempts are recorded). ``eval`` seeds are listed in the manifest, never generated.
+Episode ``k`` of the ``variations`` split is recorded with the task variation ``k`` (``reset_options``); the other
+splits take the variation the seed samples.
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ import manilong_ms
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.demos import DemoError, episode_name, finished_episodes, load_demo
 
-SPLIT_OFFSETS = {"train": 0, "oneshot": 10_000_000, "eval": 20_000_000}
+SPLIT_OFFSETS = {"train": 0, "oneshot": 10_000_000, "eval": 20_000_000, "variations": 30_000_000}
+VARIATIONS = "variations"
+"""the split whose episode ``k`` is the one-shot demonstration of the task's variation ``k``"""
 ATTEMPT_STRIDE = 1_000_000
 MAX_ATTEMPTS = 5
 MANIFEST = "manifest.json"
@@ -46,6 +50,11 @@ SLICE_ONESHOT = (
 )
 SLICE_TRAIN_DEMOS = 100  # the paper's count per short-horizon training task
 SLICE_EVAL_EPISODES = 100
+
+
+def reset_options(split: str, index: int) -> dict:
+    """The reset options of episode ``index`` of ``split``: the variation, for the ``variations`` split."""
+    return {"variation": index} if split == VARIATIONS else {}
 
 
 def episode_seed(split: str, index: int, attempt: int = 0) -> int:
@@ -106,7 +115,16 @@ def generate_episode(task: str, split: str, out_dir: str, index: int, point_clou
     start = time.perf_counter()
     for attempt in range(MAX_ATTEMPTS):
         seed = episode_seed(split, index, attempt)
-        rec = record_episode(env, Path(out_dir), index, seed, point_clouds=point_clouds, video=video, planner=planner)
+        rec = record_episode(
+            env,
+            Path(out_dir),
+            index,
+            seed,
+            options=reset_options(split, index),
+            point_clouds=point_clouds,
+            video=video,
+            planner=planner,
+        )
         if rec.success:
             return dict(
                 task=task,
@@ -325,17 +343,17 @@ def _check_episode(out: Path, task: str, ep: dict, point_clouds: bool) -> list[s
 def _check_initial_states(out: Path, task: str, info: dict) -> list[str]:
     from manilong_ms.demos import make_demo_env
 
-    episodes = [ep for part in info["splits"].values() for ep in part.get("episodes", [])]
+    episodes = [(split, ep) for split, part in info["splits"].items() for ep in part.get("episodes", [])]
     if not episodes:
         return []
     env = make_demo_env(task)
     problems = []
     try:
-        for ep in episodes:
+        for split, ep in episodes:
             h5 = out / ep["files"]["h5"]["path"]
             if not h5.exists():
                 continue
-            env.reset(seed=ep["seed"])
+            env.reset(seed=ep["seed"], options=reset_options(split, ep["index"]))
             state = env.unwrapped.get_state_dict()
             try:
                 with h5py.File(h5) as f:

@@ -137,11 +137,13 @@ def record_episode(
     out_dir: Path,
     index: int,
     seed: int,
+    options: dict | None = None,
     point_clouds: bool = True,
     video: bool = False,
     planner: MotionPlanner | None = None,
 ) -> EpisodeRecord:
-    """Runs the scripted solver once with ``seed`` and, if it succeeds, writes it as episode ``index``."""
+    """Runs the scripted solver once with ``seed`` (and reset ``options``) and, if it succeeds, writes it as
+    episode ``index``."""
     base = env.unwrapped
     out_dir = Path(out_dir)
     name = episode_name(index)
@@ -177,7 +179,7 @@ def record_episode(
         else:
             frames.append(dict(label=label, step=len(log.commands), collision=collision))
 
-    outcome = run_solver(log, seed, on_decision=on_decision, planner=planner)
+    outcome = run_solver(log, seed, options=options, on_decision=on_decision, planner=planner)
     rec.close()
     record = EpisodeRecord(seed, outcome.success, outcome.steps, outcome.seconds, outcome.failure, frames=frames)
     if not outcome.success:

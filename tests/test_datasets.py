@@ -1,3 +1,4 @@
+import itertools
 import json
 
 import pytest
@@ -6,6 +7,7 @@ from manilong_ms.datasets import (
     ATTEMPT_STRIDE,
     MAX_ATTEMPTS,
     SPLIT_OFFSETS,
+    VARIATIONS,
     Job,
     Plan,
     check_dataset,
@@ -13,6 +15,7 @@ from manilong_ms.datasets import (
     generate,
     slice_plan,
 )
+from manilong_ms.demos import load_demo
 
 TASK = "ManiLong-OpenDrawer-v1"
 
@@ -22,8 +25,8 @@ def test_split_seeds_are_disjoint_by_construction():
         split: {episode_seed(split, k, a) for k in (0, 1, 999, ATTEMPT_STRIDE - 1) for a in range(MAX_ATTEMPTS)}
         for split in SPLIT_OFFSETS
     }
-    assert not seeds["train"] & seeds["oneshot"] and not seeds["train"] & seeds["eval"]
-    assert not seeds["oneshot"] & seeds["eval"]
+    for a, b in itertools.combinations(SPLIT_OFFSETS, 2):
+        assert not seeds[a] & seeds[b], (a, b)
     assert episode_seed("train", 7) == 7
     with pytest.raises(ValueError, match="unknown split"):
         episode_seed("test", 0)
@@ -43,7 +46,7 @@ def test_slice_plan_is_the_papers_protocol():
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("dataset")
-    plan = Plan([Job(TASK, "train", 2), Job(TASK, "oneshot", 1)], eval_episodes={TASK: 5})
+    plan = Plan([Job(TASK, "train", 2), Job(TASK, "oneshot", 1), Job(TASK, VARIATIONS, 3)], eval_episodes={TASK: 5})
     manifest = generate(plan, out, workers=1)
     return out, plan, manifest
 
@@ -56,8 +59,19 @@ def test_manifest_records_seeds_sizes_checksums_and_splits(dataset):
     assert info["splits"]["eval"]["seeds"] == [SPLIT_OFFSETS["eval"] + k for k in range(5)]
     ep = info["splits"]["train"]["episodes"][0]
     assert len(ep["files"]["h5"]["sha256"]) == 64 and ep["files"]["h5"]["bytes"] > 0
-    assert manifest["package_version"] and manifest["num_episodes"] == 3
+    assert manifest["package_version"] and manifest["num_episodes"] == 6
     assert check_dataset(out) == []
+
+
+def test_episode_k_of_the_variations_split_shows_variation_k(dataset):
+    out, _, manifest = dataset
+    episodes = manifest["tasks"][TASK]["splits"][VARIATIONS]["episodes"]
+    assert [e["seed"] for e in episodes] == [SPLIT_OFFSETS[VARIATIONS] + k for k in range(3)]
+    assert [load_demo(out / e["files"]["h5"]["path"]).reset_options for e in episodes] == [
+        {"variation": k} for k in range(3)
+    ]
+    oneshot = manifest["tasks"][TASK]["splits"]["oneshot"]["episodes"][0]
+    assert set(load_demo(out / oneshot["files"]["h5"]["path"]).reset_options) == {"variation"}
 
 
 def test_rerun_skips_episodes_and_keeps_the_manifest(dataset):

@@ -6,9 +6,9 @@ import pytest
 
 from manilong_ms.cli import generate
 from manilong_ms.datasets import env_and_planner
-from manilong_ms.demos import load_demo
+from manilong_ms.demos import DemoError, load_demo
 from manilong_ms.eval.report import ReportError, average_ranks, render
-from manilong_ms.eval.rollout import EpisodeResult, Protocol, evaluate_policy, run_episode, summarize
+from manilong_ms.eval.rollout import EpisodeResult, Protocol, evaluate_policy, one_shot_demos, run_episode, summarize
 from manilong_ms.observation import Observation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.replay import ReplayPolicy
@@ -82,12 +82,12 @@ def test_the_policy_sees_observations_without_segmentation_and_seeds_reproduce(d
 @pytest.mark.slow
 def test_results_schema_and_resume(demo_path, tmp_path):
     protocol = Protocol(seeds=2, trials=1, budget=2, videos=1)
-    demos = {TASK: demo_path}
+    demos = {TASK: {load_demo(demo_path).reset_options["variation"]: demo_path}}
     results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1, wandb_mode="offline")
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert runs and list(runs[0].glob("*.wandb")), "the evaluation is logged to an offline wandb run"
     (video,) = (tmp_path / "videos").glob("*.mp4")  # the first trial of seed 0 only
-    assert video.name.startswith(f"{TASK}_seed0_trial0_") and video.stat().st_size > 1000
+    assert video.name.startswith(f"{TASK}_var{min(demos[TASK])}_seed0_trial0_") and video.stat().st_size > 1000
     assert list(runs[0].glob("files/media/videos/**/*.mp4"))
     row = results["tasks"][TASK]
     assert set(row) >= {"success_mean", "success_std", "per_seed", "interactions_mean", "planner_failures"}
@@ -97,7 +97,10 @@ def test_results_schema_and_resume(demo_path, tmp_path):
     episode = json.loads((tmp_path / "episodes.jsonl").read_text().splitlines()[0])
     assert sum(episode["timing"].values()) <= episode["seconds"] + 1e-6
     assert results["summary"]["sh_mean"] == row["success_mean"] and results["summary"]["lh_mean"] is None
-    assert results["protocol"] == dict(seeds=2, trials=1, budget=2, videos=1) and "mani_skill" in results["versions"]
+    assert (
+        results["protocol"] == dict(seeds=2, trials=1, budget=2, videos=1, all_variations=False)
+        and "mani_skill" in results["versions"]
+    )
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
     again = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1, wandb_mode="disabled")
     assert (tmp_path / "episodes.jsonl").read_text().splitlines() == lines, "finished episodes are not rerun"
@@ -105,13 +108,49 @@ def test_results_schema_and_resume(demo_path, tmp_path):
     assert json.loads((tmp_path / "results.json").read_text())["policy"] == "replay"
 
 
+@pytest.fixture(scope="module")
+def variation_data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("variations")
+    generate(TASK, split="variations", out=out)  # one demonstration per variation
+    return out
+
+
+@pytest.mark.slow
+def test_all_variations_evaluates_each_with_its_own_demonstration_on_the_same_layouts(variation_data, tmp_path):
+    demos = {TASK: one_shot_demos(variation_data, TASK, all_variations=True)}
+    assert sorted(demos[TASK]) == [0, 1, 2] and demos[TASK][2].parent.name == "variations"
+    protocol = Protocol(seeds=1, trials=2, budget=1, all_variations=True)
+    results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1, wandb_mode="disabled")
+    rows = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert sorted((r["variation"], r["trial"]) for r in rows) == [(v, t) for v in range(3) for t in range(2)]
+    layouts = {v: sorted(r["env_seed"] for r in rows if r["variation"] == v) for v in range(3)}
+    assert layouts[0] == layouts[1] == layouts[2] and len(set(layouts[0])) == 2
+    row = results["tasks"][TASK]
+    assert row["episodes"] == 6 and set(row["per_variation"]) == {"0", "1", "2"}
+    assert row["per_seed"] == [np.mean([r["success"] for r in rows])], "a seed's rate pools the variations"
+    text = render([tmp_path], tmp_path / "report")
+    assert f"| {TASK} | 2 (top) | {100 * row['per_variation']['2']:.1f} |" in text
+    assert "| task | variation |" not in render([_fake_results("single", {TASK: [True]}, tmp_path)], tmp_path / "r")
+
+
+def test_a_missing_variation_demonstration_is_named(variation_data, tmp_path):
+    import shutil
+
+    shutil.copytree(variation_data, tmp_path / "data")
+    (tmp_path / "data" / TASK / "variations" / "episode_000001.h5").unlink()
+    with pytest.raises(DemoError, match=r"1 one-shot demonstration\(s\) missing, e.g. .*episode_000001.h5"):
+        one_shot_demos(tmp_path / "data", TASK, all_variations=True)
+    with pytest.raises(SystemExit, match="has 3 variations, not 5"):
+        generate(TASK, split="variations", num_demos=5, out=tmp_path / "more")
+
+
 def _fake_results(policy: str, rates: dict[str, list[bool]], tmp_path):
     rows = [
-        dataclasses.asdict(EpisodeResult(task, policy, s, 0, s, ok, 5, 3 * ok, 0, seconds=1.0))
+        dataclasses.asdict(EpisodeResult(task, policy, s, 0, s, ok, 5, 3 * ok, 0, variation=0, seconds=1.0))
         for task, oks in rates.items()
         for s, ok in enumerate(oks)
     ]
-    demos = {task: tmp_path / "demo.h5" for task in rates}
+    demos = {task: {0: tmp_path / "demo.h5"} for task in rates}
     out = tmp_path / policy
     out.mkdir()
     (out / "results.json").write_text(json.dumps(summarize(policy, rows, demos, Protocol(seeds=2, trials=1), {})))
