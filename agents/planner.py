@@ -90,20 +90,24 @@ class MotionPlanner:
         self.planner.set_base_pose(np.hstack([base_pose.p, base_pose.q]))
         self._boxes: dict[str, Box] = {}
 
-    @classmethod
-    def for_env(cls, env, **kwargs) -> MotionPlanner:
-        """A planner for the (single, CPU) env's agent, with the env's planning obstacles loaded."""
+    @staticmethod
+    def arguments(env) -> dict:
+        """The constructor's arguments for the env's robot (picklable: planner processes build their own)."""
         base = env.unwrapped
         robot = base.agent.robot
-        planner = cls(
+        return dict(
             base_pose=sapien.Pose(robot.pose.p[0].cpu().numpy(), robot.pose.q[0].cpu().numpy()),
             control_dt=base.control_timestep,
             urdf_path=base.agent.urdf_path,
             link_names=[link.get_name() for link in robot.get_links()],
             joint_names=[joint.get_name() for joint in robot.get_active_joints()],
-            **kwargs,
         )
-        planner.set_obstacles(base.planning_obstacles())
+
+    @classmethod
+    def for_env(cls, env, **kwargs) -> MotionPlanner:
+        """A planner for the (single, CPU) env's agent, with the env's planning obstacles loaded."""
+        planner = cls(**cls.arguments(env), **kwargs)
+        planner.set_obstacles(env.unwrapped.planning_obstacles())
         return planner
 
     def set_obstacles(self, boxes: list[Box]) -> None:

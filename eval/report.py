@@ -132,10 +132,13 @@ def render(runs: list[Path], out: Path) -> str:
     ranked = [r for r in results if not r.get("privileged")]
     ranks = iter(average_ranks(ranked, tasks))
     rank_cells = ["-" if r.get("privileged") else f"{next(ranks):.2f}" for r in results]
+    simulators = sorted({r["simulator"] for r in results})
     lines = [
         "# One-shot evaluation",
         "",
-        f"Protocol: {results[0]['protocol']}; simulator: {results[0]['simulator']}. Success in %, mean ± std over "
+        f"Protocol: {results[0]['protocol']}; simulator: {'; '.join(simulators)}"
+        f"{' (runs on different simulators differ by their physics too)' if len(simulators) > 1 else ''}"
+        ". Success in %, mean ± std over "
         "seeds. The paper's column is ManiLong-Shot on RLBench (CoppeliaSim), a different simulator and robot. "
         "A privileged policy sees the simulator's ground truth (it measures the execution pipeline's ceiling) and "
         "is not ranked.",

@@ -70,6 +70,7 @@ class EpisodeResult:
     planner_failures: int
     variation: int | None = None
     """the task variation (the demonstration's)"""
+    simulator: str = "physx_cpu"
     failure: str = ""
     seconds: float = 0.0
     timing: dict = field(default_factory=lambda: dict.fromkeys(TIMING, 0.0))
@@ -92,6 +93,32 @@ class _TimedPlanner:
 
     def __getattr__(self, name):
         return getattr(self._planner, name)
+
+
+def action_record(action) -> dict:
+    """An action as the episode record keeps it."""
+    return dict(
+        pose=np.round(action.pose, 5).tolist(),
+        gripper_open=action.gripper_open,
+        collision=action.collision,
+        demo_step=action.demo_step,
+    )
+
+
+def motion_goals(action, gripper_open: bool) -> list[sapien.Pose]:
+    """The action's pose and, while the gripper is open, its half turn about the approach axis (an open
+    parallel-jaw gripper is the same after it)."""
+    goals = [sapien.Pose(action.pose)]
+    if gripper_open:
+        goals.append(sapien.Pose(action.pose @ HALF_TURN))
+    return goals
+
+
+def held_objects(base) -> list[tuple[str, ...]]:
+    """Per env, the names of what the gripper holds."""
+    objects = base.graspable_objects()
+    mask = base.agent.grasped(list(objects.values())).cpu().numpy()
+    return [tuple(name for name, grasped in zip(objects, row, strict=True) if grasped) for row in mask]
 
 
 def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, protocol: Protocol) -> EpisodeResult:
@@ -130,22 +157,12 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
             if action is None:
                 break
             result.decisions += 1
-            result.actions.append(
-                dict(
-                    pose=np.round(action.pose, 5).tolist(),
-                    gripper_open=action.gripper_open,
-                    collision=action.collision,
-                    demo_step=action.demo_step,
-                )
-            )
+            result.actions.append(action_record(action))
             if not np.all(np.isfinite(action.pose)):
                 raise SolverFailed(f"decision {result.decisions}: the policy returned a non-finite pose")
             if not poses_near(action.pose, obs.tcp_pose):  # else a gripper-only action
-                goals = [sapien.Pose(action.pose)]
-                if executor.gripper > 0:  # an open parallel-jaw gripper is the same after a half turn about its axis
-                    goals.append(sapien.Pose(action.pose @ HALF_TURN))
                 executor.move(
-                    goals,
+                    motion_goals(action, executor.gripper > 0),
                     collision=action.collision,
                     linear=not action.collision,
                     ignore=held,  # what the gripper holds moves with it: not an obstacle
@@ -156,9 +173,7 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
                     GRIPPER_OPEN_ACTION if action.gripper_open else GRIPPER_CLOSED_ACTION,
                     label=f"gripper_{result.decisions}",
                 )
-                objects = base.graspable_objects()
-                mask = base.agent.grasped(list(objects.values()))[0].tolist()
-                holding = tuple(name for name, grasped in zip(objects, mask, strict=True) if grasped)
+                holding = held_objects(base)[0]
                 if held and not holding:
                     interactions += 3
                 held = holding
@@ -273,10 +288,14 @@ def evaluate_policy(
     workers: int = 1,
     config: dict | None = None,
     wandb_mode: str = "offline",
+    num_envs: int = 0,
+    backend: str = "auto",
 ) -> dict:
     """Runs every missing episode of ``demos`` (task -> variation -> its one demonstration, see
     ``one_shot_demos``), writes ``out/results.json`` and logs the per-task success, a table and the videos to wandb
-    (``wandb_mode``: offline, online or disabled)."""
+    (``wandb_mode``: offline, online or disabled). ``num_envs`` > 0: batches of that many episodes in lockstep
+    (``manilong_ms.eval.batched``; ``backend`` cuda: one physx_cuda env, cpu: single-env processes, auto: cuda
+    when present) with ``workers`` planner processes, no videos; else a pool of ``workers`` single-env processes."""
     out.mkdir(parents=True, exist_ok=True)
     done = finished(out)
     videos = str(out / "videos")
@@ -288,24 +307,60 @@ def evaluate_policy(
         for t in range(protocol.trials)
         if (task, v, s, t) not in done
     ]
-    threads = max(1, 2 // max(workers, 1))
-    ctx = mp.get_context("spawn")
-    with (
-        open(out / "episodes.jsonl", "a") as log,
-        ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(make_policy, threads)
-        ) as pool,
-    ):
-        futures = [pool.submit(_episode_job, *job) for job in jobs]
-        for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
-            row = fut.result()
+    with open(out / "episodes.jsonl", "a") as log:
+
+        def write(row: dict) -> None:
             log.write(json.dumps(row) + "\n")
             log.flush()
+
+        if num_envs > 0:
+            import torch
+
+            if backend == "auto":
+                backend = "cuda" if torch.cuda.is_available() else "cpu"
+            _run_batched(policy_name, make_policy, jobs, protocol, num_envs, workers, backend, write)
+        else:
+            threads = max(1, 2 // max(workers, 1))
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(
+                max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(make_policy, threads)
+            ) as pool:
+                futures = [pool.submit(_episode_job, *job) for job in jobs]
+                for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
+                    write(fut.result())
     results = summarize(policy_name, list(finished(out).values()), demos, protocol, config or {})
     atomic_write_text(out / "results.json", json.dumps(results, indent=2))
     if wandb_mode != "disabled":
         log_to_wandb(results, out, wandb_mode)
     return results
+
+
+def _run_batched(policy_name, make_policy, jobs, protocol, num_envs, workers, backend, write) -> None:
+    """The jobs of each (task, demonstration) in batches of ``num_envs`` episodes (see ``evaluate_policy``)."""
+    from manilong_ms.demos import load_demo
+    from manilong_ms.eval.batched import PlannerPool, make_batch, run_batch
+
+    groups: dict[tuple[str, str], list[tuple[int, int]]] = {}
+    for task, path, s, t, *_ in jobs:
+        groups.setdefault((task, path), []).append((s, t))
+    policies = [make_policy() for _ in range(num_envs)]
+    with tqdm(total=len(jobs), desc=f"eval {policy_name} ({backend}, {num_envs} envs)") as bar:
+        for task in dict.fromkeys(task for task, _ in groups):
+            batch = make_batch(task, num_envs, backend)
+            planners = PlannerPool(batch.planner_arguments(), workers)
+            try:
+                for (of, path), episodes in groups.items():
+                    if of != task:
+                        continue
+                    demo = load_demo(Path(path))
+                    for i in range(0, len(episodes), num_envs):
+                        chunk = episodes[i : i + num_envs]
+                        for result in run_batch(batch, planners, policies, demo, task, chunk, protocol):
+                            write(asdict(result))
+                        bar.update(len(chunk))
+            finally:
+                planners.close()
+                batch.close()
 
 
 def log_to_wandb(results: dict, out: Path, mode: str, project: str = "manilong-ms") -> None:
@@ -395,7 +450,7 @@ def summarize(
         protocol=asdict(protocol),
         config=config,
         versions=dict(manilong_ms=manilong_ms.__version__, mani_skill=mani_skill.__version__, torch=torch.__version__),
-        simulator="ManiSkill3 / SAPIEN physx_cpu",
+        simulator="ManiSkill3 / SAPIEN " + " + ".join(sorted({r.get("simulator", "physx_cpu") for r in rows})),
         tasks=tasks,
         summary=dict(
             sh_mean=mean_of(lambda t: t["level"] == "SH"),
@@ -409,58 +464,78 @@ def summarize(
 @dataclass
 class EvalBench:
     """Seconds per decision of each policy, split into the policy's act (perception: routing, matching,
-    Procrustes), point-cloud capture, planning and simulation, and episodes per minute of the CPU worker pool, on
-    EPISODES new layouts of TASK imitating one demonstration (DATA/<task>/oneshot/episode_000000.h5, or one
-    recorded into a temporary folder). GPU batched rollouts are not built, so there are no CUDA rows."""
+    Procrustes), point-cloud capture, planning and simulation, and episodes per minute: of the CPU worker pool
+    (WORKERS single-env processes, EPISODES new layouts) and, when CUDA is present, of lockstep batches of each
+    of NUM_ENVS episodes on physx_cuda (WORKERS planner processes); TASK imitates one demonstration
+    (DATA/<task>/oneshot/episode_000000.h5, or one recorded into a temporary folder)."""
 
     task: str = "ManiLong-StackBlocks-v1"
     data: Path | None = None
     policies: tuple[str, ...] = ("manilong", "imop", "replay", "oracle")
     episodes: int = 2
     workers: int = 1
+    num_envs: tuple[int, ...] = (16, 64, 256)
+    budget: int = 0
+    """decisions per episode (0: the task's)"""
     json: bool = False
 
     def run(self) -> dict:
         import tempfile
 
+        import torch
+
         from manilong_ms.cli import generate
         from manilong_ms.policy import policy_factory
 
         rows = []
+        setups = [("cpu", 0, self.episodes)]
+        if torch.cuda.is_available():
+            setups += [("cuda", n, n) for n in self.num_envs]
         with tempfile.TemporaryDirectory() as tmp:
             data = Path(self.data) if self.data else Path(tmp)
             if not (data / self.task / "oneshot" / "episode_000000.h5").exists():
                 generate(self.task, num_demos=1, split="oneshot", out=data)
             demos = {self.task: one_shot_demos(data, self.task)}
             for policy in self.policies:
-                start = time.perf_counter()
-                results = evaluate_policy(
-                    policy,
-                    policy_factory(policy),
-                    demos,
-                    Path(tmp) / policy,
-                    Protocol(seeds=1, trials=self.episodes),
-                    self.workers,
-                    wandb_mode="disabled",
-                )
-                minutes = (time.perf_counter() - start) / 60
-                row = results["tasks"][self.task]
-                rows.append(
-                    dict(
-                        policy=policy,
-                        device="cpu",
-                        workers=self.workers,
-                        episodes=row["episodes"],
-                        episodes_per_minute=row["episodes"] / minutes,
-                        seconds_per_decision=row["seconds_per_decision"],
-                        success_mean=row["success_mean"],
+                for device, num_envs, episodes in setups:
+                    start = time.perf_counter()
+                    results = evaluate_policy(
+                        policy,
+                        policy_factory(policy),
+                        demos,
+                        Path(tmp) / f"{policy}-{device}-{num_envs}",
+                        Protocol(seeds=1, trials=episodes, budget=self.budget),
+                        self.workers,
+                        wandb_mode="disabled",
+                        num_envs=num_envs,
+                        backend=device,
                     )
-                )
+                    minutes = (time.perf_counter() - start) / 60
+                    row = results["tasks"][self.task]
+                    rows.append(
+                        dict(
+                            policy=policy,
+                            device=device,
+                            workers=self.workers,
+                            num_envs=num_envs,
+                            episodes=row["episodes"],
+                            episodes_per_minute=row["episodes"] / minutes,
+                            seconds_per_decision=row["seconds_per_decision"],
+                            success_mean=row["success_mean"],
+                        )
+                    )
         report = dict(task=self.task, rows=rows)
+        if not torch.cuda.is_available():
+            report["cuda"] = "skipped: no CUDA device (the batched physx_cuda rows need one)"
         if self.json:
             print(json.dumps(report, indent=2))
         else:
             for r in rows:
                 parts = "  ".join(f"{k} {v:.3f}" for k, v in (r["seconds_per_decision"] or {}).items())
-                print(f"{r['policy']:9s} {r['episodes_per_minute']:6.2f} episodes/min  s/decision: {parts}")
+                print(
+                    f"{r['policy']:9s} {r['device']:4s} x{r['num_envs']:<3d} {r['episodes_per_minute']:6.2f} "
+                    f"episodes/min  s/decision: {parts}"
+                )
+            if "cuda" in report:
+                print(report["cuda"])
         return report

@@ -374,6 +374,8 @@ def evaluate(
     decompose: Literal["rules", "vlm"] = "rules",
     videos: int = 1,
     all_variations: bool = False,
+    num_envs: int = 0,
+    backend: Literal["auto", "cuda", "cpu"] = "auto",
     wandb_mode: Literal["offline", "online", "disabled"] = "offline",
 ) -> None:
     """One-shot evaluation of POLICY on TASKS (or the SUITE's long-horizon tasks), each imitating its one
@@ -381,7 +383,9 @@ def evaluate(
     DATA/<task>/variations/episode_<v>.h5), SEEDS x TRIALS new layouts, at most BUDGET decisions (0: 25 SH /
     50 LH). CHECKPOINT: a folder holding region/, matcher/, router/ runs (default: the committed tiny models).
     Writes OUT/results.json, OUT/episodes.jsonl and VIDEOS mp4s per task to OUT/videos; rerunning skips finished
-    episodes."""
+    episodes. WORKERS single-env processes run the episodes; with NUM_ENVS > 0 batches of NUM_ENVS episodes run in
+    lockstep instead (BACKEND cuda: one physx_cuda env; cpu: single-env processes; auto: cuda when present), with
+    WORKERS motion-planner processes and no videos."""
     from manilong_ms.datasets import SLICE_ONESHOT
     from manilong_ms.demos import DemoError
     from manilong_ms.eval.rollout import Protocol, evaluate_policy, one_shot_demos
@@ -397,9 +401,10 @@ def evaluate(
         checkpoint=str(checkpoint) if checkpoint else "default",
         positioning=positioning,
         decompose=decompose,
+        num_envs=num_envs,
     )
     protocol = Protocol(seeds, trials, budget, videos, all_variations)
-    results = evaluate_policy(policy, make, demos, out, protocol, workers, config, wandb_mode)
+    results = evaluate_policy(policy, make, demos, out, protocol, workers, config, wandb_mode, num_envs, backend)
     for task, row in results["tasks"].items():
         print(
             f"{task:34s} success {row['success_mean']:.2f} ± {row['success_std']:.2f} over {row['episodes']} episodes"

@@ -176,8 +176,8 @@ class ManiLongEnv(BaseEnv):
     def _get_obs_extra(self, info: dict):
         return dict(tcp_pose=self.agent.tcp.pose.raw_pose, gripper_opening=self.agent.gripper_opening)
 
-    def planning_obstacles(self) -> list[Box]:
-        """Boxes for the motion planner (env 0): the table, plus the task's fixtures."""
+    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
+        """Boxes for the motion planner (env ``env_index``): the table, plus the task's fixtures."""
         # 3 mm lower than the real top: the robot's base link stands on the table and would always collide
         return [Box("table", TABLE_HALF_SIZE, sapien.Pose(p=np.add(TABLE_CENTER, [0, 0, -0.003])))]
 
@@ -262,13 +262,19 @@ class ManiLongEnv(BaseEnv):
 
     def observe(self, env_index: int = 0) -> tuple[Observation, Segmentation]:
         """The decision-point observation of one env and, separately, its segmentation (with the objects' poses)."""
+        return self.observations()[env_index]
+
+    def observations(self) -> list[tuple[Observation, Segmentation]]:
+        """``observe`` for every env, from one batched capture of the camera rig."""
         pc = self.capture_point_cloud()
-        i = env_index
-        obs = Observation(
-            xyz=pc.xyz[i].cpu().numpy(),
-            rgb=pc.rgb[i].cpu().numpy(),
-            qpos=self.agent.robot.get_qpos()[i].cpu().numpy(),
-            tcp_pose=self.agent.tcp.pose.to_transformation_matrix()[i].cpu().numpy(),
-            gripper_opening=float(self.agent.gripper_opening[i]),
-        )
-        return obs, Segmentation(pc.seg[i].cpu().numpy(), pc.id_map, self.segment_poses(i))
+        xyz, rgb, seg = pc.xyz.cpu().numpy(), pc.rgb.cpu().numpy(), pc.seg.cpu().numpy()
+        qpos = self.agent.robot.get_qpos().cpu().numpy()
+        tcp = self.agent.tcp.pose.to_transformation_matrix().cpu().numpy()
+        opening = self.agent.gripper_opening.cpu().numpy()
+        return [
+            (
+                Observation(xyz=xyz[i], rgb=rgb[i], qpos=qpos[i], tcp_pose=tcp[i], gripper_opening=float(opening[i])),
+                Segmentation(seg[i], pc.id_map, self.segment_poses(i)),
+            )
+            for i in range(self.num_envs)
+        ]

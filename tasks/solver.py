@@ -26,6 +26,26 @@ class SolverFailed(RuntimeError):
     """A waypoint could not be planned; the message says which and why."""
 
 
+def plan_to_goals(
+    planner: MotionPlanner,
+    qpos: np.ndarray,
+    goals: list[sapien.Pose],
+    tcp_q: np.ndarray,
+    collision: bool = True,
+    linear: bool = False,
+    ignore: tuple[str, ...] = (),
+) -> PlanResult:
+    """Plans from ``qpos`` to the first reachable of equivalent ``goals``, tried from the orientation nearest the
+    TCP's current quaternion ``tcp_q``; a failed result's reason lists every goal's."""
+    reasons = []
+    for goal in sorted(goals, key=lambda g: -abs(float(np.dot(g.q, tcp_q)))):
+        result = planner.plan(qpos, goal, collision=collision, linear=linear, ignore=ignore)
+        if result.success:
+            return result
+        reasons.append(result.reason)
+    return PlanResult(False, reason=" | ".join(reasons))
+
+
 @dataclass
 class Executor:
     """Executes TCP-pose waypoints on a single CPU env."""
@@ -69,16 +89,11 @@ class Executor:
         ``MotionPlanner.plan``; obstacles are refreshed from the env's current state first."""
         self.decision(label, collision)
         self.planner.set_obstacles(self.base.planning_obstacles())
-        reasons = []
         tcp_q = self.base.agent.tcp.pose.q[0].cpu().numpy()
-        goals = sorted(pose if isinstance(pose, list) else [pose], key=lambda g: -abs(float(np.dot(g.q, tcp_q))))
-        for goal in goals:
-            result = self.planner.plan(self.qpos(), goal, collision=collision, linear=linear, ignore=ignore)
-            if result.success:
-                break
-            reasons.append(result.reason)
-        else:
-            raise SolverFailed(f"{label}: {' | '.join(reasons)}")
+        goals = pose if isinstance(pose, list) else [pose]
+        result = plan_to_goals(self.planner, self.qpos(), goals, tcp_q, collision, linear, ignore)
+        if not result.success:
+            raise SolverFailed(f"{label}: {result.reason}")
         for q in result.path:
             self._step(q)
         for _ in range(settle):

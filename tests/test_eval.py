@@ -7,6 +7,7 @@ import pytest
 from manilong_ms.cli import generate
 from manilong_ms.datasets import env_and_planner
 from manilong_ms.demos import DemoError, load_demo
+from manilong_ms.eval.batched import lockstep
 from manilong_ms.eval.report import ReportError, average_ranks, render
 from manilong_ms.eval.rollout import EpisodeResult, Protocol, evaluate_policy, one_shot_demos, run_episode, summarize
 from manilong_ms.observation import Observation
@@ -163,6 +164,10 @@ def test_report_renders_a_table_with_ranks_and_the_paper_column(tmp_path):
     b = _fake_results("replay", {tasks[0]: [False, False], tasks[1]: [True, False]}, tmp_path)
     c = _fake_results("oracle", {tasks[0]: [True, True], tasks[1]: [True, True]}, tmp_path)
     text = render([a, b, c], tmp_path / "report")
+    assert "simulator: ManiSkill3 / SAPIEN physx_cpu." in text
+    stored = json.loads((c / "results.json").read_text())
+    (c / "results.json").write_text(json.dumps(dict(stored, simulator="ManiSkill3 / SAPIEN physx_cuda")))
+    assert "physx_cpu; ManiSkill3 / SAPIEN physx_cuda (runs on different simulators" in render([a, c], tmp_path / "r2")
     assert "| task | level | manilong | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
     assert "| ManiLong-StackBlocks-v1 | LH-3 | 50.0 ± 50.0 | 0.0 ± 0.0 | 100.0 ± 0.0 | 8.0 |" in text
     assert "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | 100.0 ± 0.0 | - |" in text
@@ -243,6 +248,7 @@ def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
         assert r["episodes"] == 1 and r["episodes_per_minute"] > 0
         assert set(r["seconds_per_decision"]) == {"observe", "policy", "planning", "execution"}
     assert rows["manilong"]["seconds_per_decision"]["policy"] > rows["replay"]["seconds_per_decision"]["policy"]
+    assert all(r["device"] == "cpu" for r in rows.values()) and report["cuda"].startswith("skipped: no CUDA")
 
 
 def test_the_committed_slice_results_render(tmp_path):
@@ -254,3 +260,48 @@ def test_the_committed_slice_results_render(tmp_path):
     assert "| task | level | manilong | imop | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
     assert text.count("| ManiLong-") == 8, "4 tasks in the success table and 4 in the interactions table"
     assert "Episodes per run: manilong 500, imop 500, replay 500, oracle (privileged) 500" in text
+
+
+def test_lockstep_holds_the_last_target_of_shorter_paths_and_the_pose_of_envs_without_one():
+    hold = np.arange(3 * 7, dtype=float).reshape(3, 7)
+    short, long = np.full((2, 7), 1.0), np.stack([np.full(7, 10.0 + k) for k in range(4)])
+    targets = lockstep({0: short, 2: long}, hold)
+    assert targets.shape == (4, 3, 7)
+    np.testing.assert_array_equal(targets[:, 0], [short[0], short[1], short[1], short[1]])
+    np.testing.assert_array_equal(targets[:, 1], np.repeat(hold[1][None], 4, 0))
+    np.testing.assert_array_equal(targets[:, 2], long)
+    assert lockstep({}, hold).shape == (0, 3, 7)
+
+
+@pytest.mark.slow
+def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_episode(demo_path, tmp_path):
+    from manilong_ms.eval.batched import PlannerPool, ProcessBatch, run_batch
+    from manilong_ms.policy import policy_factory
+
+    demo = load_demo(demo_path)
+    demos = {TASK: {demo.reset_options["variation"]: demo_path}}
+    protocol = Protocol(seeds=1, trials=3)
+    oracle = policy_factory("oracle")
+    evaluate_policy("oracle", oracle, demos, tmp_path / "pool", protocol, wandb_mode="disabled")
+    batched = evaluate_policy(  # 3 episodes in batches of 2: the second batch has a spare env
+        "oracle", oracle, demos, tmp_path / "batched", protocol, 0, None, "disabled", num_envs=2, backend="cpu"
+    )
+
+    def rows(run: str) -> list[tuple]:
+        lines = (tmp_path / run / "episodes.jsonl").read_text().splitlines()
+        keys = ("trial", "env_seed", "success", "decisions", "interactions")
+        return sorted(tuple(r[k] for k in keys) for r in map(json.loads, lines))
+
+    assert rows("batched") == rows("pool") and batched["tasks"][TASK]["success_mean"] > 0
+    assert "physx_cpu" in batched["simulator"]
+
+    batch = ProcessBatch(TASK, 2)
+    planners = PlannerPool(batch.planner_arguments(), 0)
+    short = Protocol(seeds=1, trials=2, budget=4)
+    try:
+        bad, good = run_batch(batch, planners, [GarbagePolicy(), ReplayPolicy()], demo, TASK, [(0, 0), (0, 1)], short)
+    finally:
+        planners.close()
+        batch.close()
+    assert bad.failure.startswith("planner:") and bad.planner_failures == 1 and not bad.success
+    assert good.failure == "" and good.decisions == 4, "the other episode of the batch goes on"

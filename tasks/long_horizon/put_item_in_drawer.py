@@ -151,8 +151,8 @@ class DrawerItemEnv(OpenDrawerEnv):
         half, center = drawer_interior()
         return torch.stack([points_in_box(self.item.pose.p, d.pose, half, center) for d in self.drawers], -1)
 
-    def planning_obstacles(self) -> list[Box]:
-        return super().planning_obstacles() + [Box("item", (CUBE_HALF,) * 3, np_pose(self.item))]
+    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
+        return super().planning_obstacles(env_index) + [Box("item", (CUBE_HALF,) * 3, np_pose(self.item, env_index))]
 
     def task_state(self) -> dict:
         """OpenDrawer's state (chosen drawer, its handle, the pull direction, the chest) plus the cube's pose."""

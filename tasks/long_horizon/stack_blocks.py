@@ -99,10 +99,10 @@ class StackBlocksEnv(ManiLongEnv):
             grasped = self.agent.grasped(self.cubes).any(-1)
         return dict(success=(stacked >= NUM_TARGETS) & ~grasped, num_stacked=stacked)
 
-    def planning_obstacles(self) -> list[Box]:
-        boxes = [Box("target_pad", PAD_HALF, np_pose(self.pad))]
-        boxes += [Box(c.name, (CUBE_HALF,) * 3, np_pose(c)) for c in self.cubes]
-        return super().planning_obstacles() + boxes
+    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
+        boxes = [Box("target_pad", PAD_HALF, np_pose(self.pad, env_index))]
+        boxes += [Box(c.name, (CUBE_HALF,) * 3, np_pose(c, env_index)) for c in self.cubes]
+        return super().planning_obstacles(env_index) + boxes
 
     def task_state(self) -> dict:
         return dict(

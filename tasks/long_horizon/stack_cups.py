@@ -111,10 +111,10 @@ class StackCupsEnv(ManiLongEnv):
             grasped = self.agent.grasped(self.cups).any(-1)
         return dict(success=both & ~grasped, num_nested=nested.sum(-1))
 
-    def planning_obstacles(self) -> list[Box]:
+    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
         half = (CUP_TOP_RADIUS, CUP_TOP_RADIUS, CUP_HEIGHT / 2)
-        boxes = [Box(c.name, half, np_pose(c) * sapien.Pose(p=[0, 0, CUP_HEIGHT / 2])) for c in self.cups]
-        return super().planning_obstacles() + boxes
+        boxes = [Box(c.name, half, np_pose(c, env_index) * sapien.Pose(p=[0, 0, CUP_HEIGHT / 2])) for c in self.cups]
+        return super().planning_obstacles(env_index) + boxes
 
     def task_state(self) -> dict:
         return dict(cups=[np_pose(c) for c in self.cups])

@@ -114,11 +114,14 @@ class CloseJarEnv(ManiLongEnv):
             grasped = self.agent.is_grasping(self.lid)
         return dict(success=on_jar & ~grasped, lid_on_jar=on_jar)
 
-    def planning_obstacles(self) -> list[Box]:
+    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
         jar_half = (JAR_RADIUS, JAR_RADIUS, JAR_HEIGHT / 2)
-        boxes = [Box(jar.name, jar_half, np_pose(jar) * sapien.Pose(p=[0, 0, JAR_HEIGHT / 2])) for jar in self.jars]
-        boxes.append(Box(self.lid.name, (LID_RADIUS, LID_RADIUS, LID_HALF_HEIGHT), np_pose(self.lid)))
-        return super().planning_obstacles() + boxes
+        boxes = [
+            Box(jar.name, jar_half, np_pose(jar, env_index) * sapien.Pose(p=[0, 0, JAR_HEIGHT / 2]))
+            for jar in self.jars
+        ]
+        boxes.append(Box(self.lid.name, (LID_RADIUS, LID_RADIUS, LID_HALF_HEIGHT), np_pose(self.lid, env_index)))
+        return super().planning_obstacles(env_index) + boxes
 
     def task_state(self) -> dict:
         k = int(self.variation[0]) % NUM_JARS

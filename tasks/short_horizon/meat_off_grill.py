@@ -115,13 +115,13 @@ class MeatOffGrillEnv(ManiLongEnv):
             grasped = self.agent.grasped(self.meats).any(-1)
         return dict(success=in_volume & ~grasped, meat_in_volume=in_volume)
 
-    def planning_obstacles(self) -> list[Box]:
-        grill = np_pose(self.grill)
+    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
+        grill = np_pose(self.grill, env_index)
         half = (GRILL.depth / 2, GRILL.length / 2, GRILL.height / 2)
         boxes = [Box("grill", half, grill * sapien.Pose(p=[0.0, 0.0, GRILL.height / 2]))]
         for meat, shape in zip(self.meats, self.meat_shapes, strict=True):
-            boxes.append(Box(meat.name, shape.half_size, np_pose(meat) * sapien.Pose(p=shape.center)))
-        return super().planning_obstacles() + boxes
+            boxes.append(Box(meat.name, shape.half_size, np_pose(meat, env_index) * sapien.Pose(p=shape.center)))
+        return super().planning_obstacles(env_index) + boxes
 
     def task_state(self) -> dict:
         """The chosen meat (index, name, pose), the TCP height above its origin for a grasp, the height of its

@@ -85,19 +85,19 @@ class OpenDrawerEnv(ManiLongEnv):
         opening = self.drawer_openings().gather(1, self.variation[:, None])[:, 0]
         return dict(success=opening > SUCCESS_OPENING, opening=opening)
 
-    def planning_obstacles(self) -> list[Box]:
-        chest = np_pose(self.chest)
+    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
+        chest = np_pose(self.chest, env_index)
         boxes = [Box(f"shell_{i}", half, chest * sapien.Pose(p=c)) for i, (half, c) in enumerate(shell_boxes())]
         leg_half = (LEG_RADIUS, LEG_RADIUS, LEG_LENGTH / 2)
         for i, xy in enumerate(leg_positions()):
             boxes.append(Box(f"leg_{i}", leg_half, chest * sapien.Pose(p=[*xy, LEG_LENGTH / 2])))
         handle_half, handle_center = handle_box()
         for name, link in zip(DRAWER_NAMES, self.drawers, strict=True):
-            drawer = np_pose(link)
+            drawer = np_pose(link, env_index)
             for i, (half, c) in enumerate(drawer_boxes()):
                 boxes.append(Box(f"drawer_{name}_{i}", half, drawer * sapien.Pose(p=c)))
             boxes.append(Box(f"handle_{name}", handle_half, drawer * sapien.Pose(p=handle_center)))
-        return super().planning_obstacles() + boxes
+        return super().planning_obstacles(env_index) + boxes
 
     def task_state(self) -> dict:
         """The chosen drawer (index), its handle bar's centre as a pose with the chest's yaw, the unit pull
