@@ -194,9 +194,12 @@ def _plan(request: PlanRequest) -> PlanResult:
     from manilong_ms.tasks.solver import plan_to_goals
 
     planner = _PLANNER["planner"]
-    planner.set_obstacles(request.obstacles)
     r = request
-    return plan_to_goals(planner, r.qpos, r.goals, r.tcp_q, r.collision, r.linear, r.ignore)
+    try:
+        planner.set_obstacles(r.obstacles)
+        return plan_to_goals(planner, r.qpos, r.goals, r.tcp_q, r.collision, r.linear, r.ignore)
+    except Exception as err:  # one request's crash is its episode's planning failure, not the batch's
+        return PlanResult(False, reason=f"{type(err).__name__}: {err}")
 
 
 class PlannerPool:

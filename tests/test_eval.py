@@ -275,7 +275,7 @@ def test_lockstep_holds_the_last_target_of_shorter_paths_and_the_pose_of_envs_wi
 
 @pytest.mark.slow
 def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_episode(demo_path, tmp_path):
-    from manilong_ms.eval.batched import PlannerPool, ProcessBatch, run_batch
+    from manilong_ms.eval.batched import PlannerPool, PlanRequest, ProcessBatch, run_batch
     from manilong_ms.policy import policy_factory
 
     demo = load_demo(demo_path)
@@ -300,6 +300,9 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
     short = Protocol(seeds=1, trials=2, budget=4)
     try:
         bad, good = run_batch(batch, planners, [GarbagePolicy(), ReplayPolicy()], demo, TASK, [(0, 0), (0, 1)], short)
+        qpos, tcp_q = batch.state()
+        (crashed,) = planners.plan([PlanRequest(qpos[0], [None], tcp_q[0], [], True, False, ())])
+        assert not crashed.success and crashed.reason.startswith("AttributeError"), "a crash is that plan's failure"
     finally:
         planners.close()
         batch.close()
