@@ -33,6 +33,49 @@ def load_results(run: Path) -> dict:
         raise ReportError(f"{path} is not valid JSON: {err}") from err
 
 
+def summary_of(tasks: dict[str, dict]) -> dict:
+    """The summary of a run's per-task records: SH, LH and per-level means of the success means, and episodes."""
+
+    def mean_of(keep) -> float | None:
+        vals = [t["success_mean"] for t in tasks.values() if keep(t) and t["success_mean"] is not None]
+        return float(np.mean(vals)) if vals else None
+
+    levels = sorted({t["level"] for t in tasks.values()})
+    return dict(
+        sh_mean=mean_of(lambda t: t["level"] == "SH"),
+        lh_mean=mean_of(lambda t: t["level"].startswith("LH")),
+        levels={lv: mean_of(lambda t, lv=lv: t["level"] == lv) for lv in levels},
+        episodes=sum(t["episodes"] for t in tasks.values()),
+    )
+
+
+def merge_runs(results: list[dict]) -> list[dict]:
+    """Runs of one policy and configuration (say, its SH and its LH tasks evaluated apart) as one column, its
+    summary recomputed over all their tasks; the same task in two of them, or two protocols, is an error."""
+
+    def protocol(r: dict) -> dict:
+        return {k: r["protocol"].get(k, False) for k in ("seeds", "trials", "budget", "all_variations")}
+
+    merged: dict[str, dict] = {}
+    for r in results:
+        key = json.dumps([r["policy"], r.get("config", {})], sort_keys=True)
+        if key not in merged:
+            merged[key] = dict(r, tasks=dict(r["tasks"]))
+            continue
+        into = merged[key]
+        twice = sorted(set(into["tasks"]) & set(r["tasks"]))
+        if twice:
+            raise ReportError(f"{twice[0]} is in two runs of {_label(r)}: give each task of a policy once")
+        if protocol(into) != protocol(r):
+            raise ReportError(f"two runs of {_label(r)} differ in protocol: {protocol(into)} / {protocol(r)}")
+        into["tasks"].update(r["tasks"])
+        if r["simulator"] != into["simulator"]:
+            into["simulator"] = f"{into['simulator']} + {r['simulator']}"
+    for r in merged.values():
+        r["summary"] = summary_of(r["tasks"])
+    return list(merged.values())
+
+
 def _cell(task: dict | None) -> str:
     if not task or task["success_mean"] is None:
         return "-"
@@ -125,8 +168,9 @@ def _variation_table(results: list[dict], tasks: list[str], names: list[str]) ->
 
 def render(runs: list[Path], out: Path) -> str:
     """Writes ``out/report.md``, ``out/success.png`` and ``out/interactions.png`` for the given run folders; returns
-    the markdown. Privileged runs (the oracle) are labelled so and left out of the average rank."""
-    results = [load_results(r) for r in runs]
+    the markdown. Runs of the same policy and configuration are one column (``merge_runs``). Privileged runs (the
+    oracle) are labelled so and left out of the average rank."""
+    results = merge_runs([load_results(r) for r in runs])
     tasks = sorted({t for r in results for t in r["tasks"]})
     names = [_label(r) for r in results]
     ranked = [r for r in results if not r.get("privileged")]

@@ -51,7 +51,8 @@ class Protocol:
     budget: int = 0
     """decisions per episode (0: 25 for SH tasks, 50 for LH tasks)"""
     videos: int = 0
-    """episodes per task (the first trials of seed 0, first variation) also written as mp4 to ``out/videos``"""
+    """episodes per task (the first trials of seed 0, first variation) also written as mp4 to ``out/videos``; when
+    those show no success (or no failure) and the task has one, its first is re-run with a video afterwards"""
     all_variations: bool = False
     """every variation of each task, one demonstration each (else the one demonstration's variation only)"""
 
@@ -328,11 +329,38 @@ def evaluate_policy(
                 futures = [pool.submit(_episode_job, *job) for job in jobs]
                 for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
                     write(fut.result())
+                reruns = [pool.submit(_episode_job, *job) for job in _missing_videos(out, demos, protocol)]
+                for fut in as_completed(reruns):
+                    fut.result()
     results = summarize(policy_name, list(finished(out).values()), demos, protocol, config or {})
     atomic_write_text(out / "results.json", json.dumps(results, indent=2))
     if wandb_mode != "disabled":
         log_to_wandb(results, out, wandb_mode)
     return results
+
+
+def _missing_videos(out: Path, demos: dict[str, dict[int, Path]], protocol: Protocol) -> list[tuple]:
+    """Jobs that re-run (seeds reproduce) each task's first success and first failure with a video, where
+    ``out/videos`` has none of that outcome for the task yet."""
+    if protocol.videos <= 0:
+        return []
+    rows = sorted(finished(out).values(), key=lambda r: (r.get("variation") or 0, r["seed"], r["trial"]))
+    jobs = []
+    for task, by_var in demos.items():
+        shown = {p.stem.rsplit("_", 1)[1] for p in (out / "videos").glob(f"{task}_var*.mp4")}
+        for outcome in ("success", "failure"):
+            first = next(
+                (
+                    r
+                    for r in rows
+                    if r["task"] == task and r.get("variation") in by_var and r["success"] == (outcome == "success")
+                ),
+                None,
+            )
+            if outcome not in shown and first is not None:
+                path = str(by_var[first["variation"]])
+                jobs.append((task, path, first["seed"], first["trial"], protocol, str(out / "videos")))
+    return jobs
 
 
 def _run_batched(policy_name, make_policy, jobs, protocol, num_envs, workers, backend, write) -> None:
@@ -392,6 +420,7 @@ def summarize(
     import mani_skill
     import torch
 
+    from manilong_ms.eval.report import summary_of
     from manilong_ms.policy import PRIVILEGED
     from manilong_ms.tasks.registry import get_task
 
@@ -439,11 +468,6 @@ def summarize(
             demos={str(v): str(p) for v, p in sorted(demos[task].items())},
         )
 
-    def mean_of(keep) -> float | None:
-        vals = [t["success_mean"] for t in tasks.values() if keep(t) and t["success_mean"] is not None]
-        return float(np.mean(vals)) if vals else None
-
-    levels = sorted({t["level"] for t in tasks.values()})
     return dict(
         policy=policy,
         privileged=policy in PRIVILEGED,
@@ -452,12 +476,7 @@ def summarize(
         versions=dict(manilong_ms=manilong_ms.__version__, mani_skill=mani_skill.__version__, torch=torch.__version__),
         simulator="ManiSkill3 / SAPIEN " + " + ".join(sorted({r.get("simulator", "physx_cpu") for r in rows})),
         tasks=tasks,
-        summary=dict(
-            sh_mean=mean_of(lambda t: t["level"] == "SH"),
-            lh_mean=mean_of(lambda t: t["level"].startswith("LH")),
-            levels={lv: mean_of(lambda t, lv=lv: t["level"] == lv) for lv in levels},
-            episodes=len(rows),
-        ),
+        summary=summary_of(tasks),
     )
 
 

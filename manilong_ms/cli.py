@@ -401,7 +401,6 @@ def evaluate(
         checkpoint=str(checkpoint) if checkpoint else "default",
         positioning=positioning,
         decompose=decompose,
-        num_envs=num_envs,
     )
     protocol = Protocol(seeds, trials, budget, videos, all_variations)
     results = evaluate_policy(policy, make, demos, out, protocol, workers, config, wandb_mode, num_envs, backend)

@@ -153,7 +153,7 @@ def _fake_results(policy: str, rates: dict[str, list[bool]], tmp_path):
     ]
     demos = {task: {0: tmp_path / "demo.h5"} for task in rates}
     out = tmp_path / policy
-    out.mkdir()
+    out.mkdir(parents=True)
     (out / "results.json").write_text(json.dumps(summarize(policy, rows, demos, Protocol(seeds=2, trials=1), {})))
     return out
 
@@ -177,6 +177,42 @@ def test_report_renders_a_table_with_ranks_and_the_paper_column(tmp_path):
         assert (tmp_path / "report" / plot).stat().st_size > 1000
     with pytest.raises(ReportError, match="no results.json"):
         render([tmp_path / "nothing"], tmp_path / "r")
+
+
+def test_runs_of_one_policy_evaluated_apart_are_one_column(tmp_path):
+    sh, lh = "ManiLong-OpenDrawer-v1", "ManiLong-StackBlocks-v1"
+    runs = [
+        _fake_results("manilong", {sh: [True, False]}, tmp_path / "sh"),
+        _fake_results("manilong", {lh: [False, False]}, tmp_path / "lh"),
+        _fake_results("replay", {sh: [False, False], lh: [False, False]}, tmp_path / "both"),
+    ]
+    text = render(runs, tmp_path / "report")
+    assert "| task | level | manilong | replay | paper (ManiLong-Shot) |" in text
+    assert "| **sh mean** | | 50.0 | 0.0 | 90.4 |" in text and "| **lh mean** | | 0.0 | 0.0 | 30.2 |" in text
+    assert "| **average rank** | | 1.25 | 1.75 | |" in text
+    with pytest.raises(ReportError, match="ManiLong-OpenDrawer-v1 is in two runs of manilong"):
+        render([runs[0], _fake_results("manilong", {sh: [True, True]}, tmp_path / "again")], tmp_path / "r")
+    longer = json.loads((runs[1] / "results.json").read_text())
+    (runs[1] / "results.json").write_text(json.dumps(dict(longer, protocol=dict(longer["protocol"], trials=9))))
+    with pytest.raises(ReportError, match="differ in protocol"):
+        render(runs[:2], tmp_path / "r")
+
+
+def test_a_run_without_a_success_or_failure_on_video_reruns_the_first_one(tmp_path):
+    from manilong_ms.eval.rollout import _missing_videos
+
+    outcomes = {(0, 0): False, (0, 1): False, (1, 0): True, (1, 1): True}
+    rows = [EpisodeResult(TASK, "replay", s, t, 0, ok, 1, 0, 0, variation=2) for (s, t), ok in outcomes.items()]
+    (tmp_path / "episodes.jsonl").write_text("".join(json.dumps(dataclasses.asdict(r)) + "\n" for r in rows))
+    (tmp_path / "videos").mkdir()
+    (tmp_path / "videos" / f"{TASK}_var2_seed0_trial0_failure.mp4").write_bytes(b"")
+    demos = {TASK: {2: tmp_path / "demo.h5"}}
+    protocol = Protocol(seeds=2, trials=2, videos=1)
+    (job,) = _missing_videos(tmp_path, demos, protocol)
+    assert job == (TASK, str(tmp_path / "demo.h5"), 1, 0, protocol, str(tmp_path / "videos")), "the first success"
+    (tmp_path / "videos" / f"{TASK}_var2_seed1_trial0_success.mp4").write_bytes(b"")
+    assert _missing_videos(tmp_path, demos, protocol) == []
+    assert _missing_videos(tmp_path, demos, Protocol(seeds=2, trials=2, videos=0)) == []
 
 
 def test_average_rank_shares_ties():
