@@ -365,4 +365,5 @@ def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, epi
         if not recorded[k]:  # still active when the budget ran out, or the batch failed
             results[k].success, results[k].seconds = bool(done[k]), time.perf_counter() - start
         results[k].interactions = interactions[k] + (2 if held[k] else 0)
+        results[k].perception = dict(policies[k].perception)
     return results

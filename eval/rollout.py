@@ -76,6 +76,8 @@ class EpisodeResult:
     seconds: float = 0.0
     timing: dict = field(default_factory=lambda: dict.fromkeys(TIMING, 0.0))
     """seconds spent in each part of the loop over the whole episode"""
+    perception: dict = field(default_factory=dict)
+    """of ``timing['reset']`` and ``timing['policy']``, the seconds of each part of the policy's perception"""
     actions: list[dict] = field(default_factory=list)
 
 
@@ -192,6 +194,7 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
     except Exception as err:
         result.failure = result.failure or f"evaluate: {err}"
     result.interactions = interactions + (2 if held else 0)
+    result.perception = dict(policy.perception)
     result.seconds = time.perf_counter() - start
     return result
 
@@ -463,6 +466,12 @@ def summarize(
             }
             if decisions
             else None,
+            perception_per_decision={  # region prediction runs once per episode: its share of each decision
+                part: sum(r.get("perception", {}).get(part, 0.0) for r in mine) / decisions
+                for part in sorted({p for r in mine for p in r.get("perception", {})})
+            }
+            if decisions
+            else None,
             seconds_per_episode=float(np.mean([r["seconds"] for r in mine])) if mine else None,
             failures=sorted({r["failure"].split(":")[0] for r in mine if r["failure"]}),
             demos={str(v): str(p) for v, p in sorted(demos[task].items())},
@@ -540,6 +549,7 @@ class EvalBench:
                             episodes=row["episodes"],
                             episodes_per_minute=row["episodes"] / minutes,
                             seconds_per_decision=row["seconds_per_decision"],
+                            perception_per_decision=row["perception_per_decision"],
                             success_mean=row["success_mean"],
                         )
                     )
@@ -550,7 +560,8 @@ class EvalBench:
             print(json.dumps(report, indent=2))
         else:
             for r in rows:
-                parts = "  ".join(f"{k} {v:.3f}" for k, v in (r["seconds_per_decision"] or {}).items())
+                split = (r["seconds_per_decision"] or {}) | (r["perception_per_decision"] or {})
+                parts = "  ".join(f"{k} {v:.3f}" for k, v in split.items())
                 print(
                     f"{r['policy']:9s} {r['device']:4s} x{r['num_envs']:<3d} {r['episodes_per_minute']:6.2f} "
                     f"episodes/min  s/decision: {parts}"

@@ -11,7 +11,7 @@ from manilong_ms.eval.batched import lockstep
 from manilong_ms.eval.report import ReportError, average_ranks, render
 from manilong_ms.eval.rollout import EpisodeResult, Protocol, evaluate_policy, one_shot_demos, run_episode, summarize
 from manilong_ms.observation import Observation
-from manilong_ms.policy.base import Action, Policy
+from manilong_ms.policy.base import PERCEPTION, Action, Policy
 from manilong_ms.policy.replay import ReplayPolicy
 
 TASK = "ManiLong-OpenDrawer-v1"
@@ -285,6 +285,11 @@ def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
         assert set(r["seconds_per_decision"]) == {"observe", "policy", "planning", "execution"}
     assert rows["manilong"]["seconds_per_decision"]["policy"] > rows["replay"]["seconds_per_decision"]["policy"]
     assert all(r["device"] == "cpu" for r in rows.values()) and report["cuda"].startswith("skipped: no CUDA")
+    mine, imop = rows["manilong"]["perception_per_decision"], rows["imop"]["perception_per_decision"]
+    assert set(mine) == set(imop) == set(PERCEPTION) and rows["replay"]["perception_per_decision"] == {}
+    assert mine["routing"] > imop["routing"], "IMOP takes the demo steps in order: no router"
+    in_act = sum(v for k, v in mine.items() if k != "region")
+    assert 0 < in_act <= rows["manilong"]["seconds_per_decision"]["policy"] + 1e-6
 
 
 def test_the_committed_slice_results_render(tmp_path):

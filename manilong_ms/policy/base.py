@@ -8,7 +8,9 @@ the execution pipeline's ceiling.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 import torch
@@ -31,10 +33,17 @@ class Action:
     """the demo decision frame the action was derived from (diagnostics)"""
 
 
+PERCEPTION = ("region", "routing", "matching", "procrustes")
+"""the parts of a learned policy's perception that ``Policy.perception`` times"""
+
+
 class Policy(ABC):
     name: str = "policy"
     privileged: bool = False
     """True only for the oracle baseline: ``act(obs, segmentation)`` also gets the segmentation and object poses"""
+    perception: Mapping[str, float] = MappingProxyType({})
+    """seconds spent in each part of ``PERCEPTION`` since ``reset`` (region prediction runs once, in ``reset``);
+    empty for policies without learned perception"""
 
     @abstractmethod
     def reset(self, demo: Demo) -> None:

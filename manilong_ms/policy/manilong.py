@@ -12,6 +12,9 @@ sent unseen long-horizon demos there at their first decisions.)
 
 from __future__ import annotations
 
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Literal
 
@@ -20,7 +23,7 @@ import torch
 from manilong_ms.demos import Demo
 from manilong_ms.models.routing import robot_state
 from manilong_ms.observation import Observation
-from manilong_ms.policy.base import Action, Policy, demo_table, observation_row
+from manilong_ms.policy.base import PERCEPTION, Action, Policy, demo_table, observation_row
 from manilong_ms.train.checkpoint import default_run, load_model
 from manilong_ms.train.data import PHASES, demo_signals
 from manilong_ms.train.objectives import frame_clouds, previous_collision
@@ -62,6 +65,12 @@ class ManiLongShotPolicy(Policy):
         if decompose == "vlm":
             self.name += "-vlm"
 
+    @contextmanager
+    def _timed(self, part: str) -> Iterator[None]:
+        start = time.perf_counter()
+        yield
+        self.perception[part] += time.perf_counter() - start
+
     def _clouds(self, index: torch.Tensor, points: int, masks=None):
         collision = previous_collision(self.demo, index)
         return frame_clouds(self.demo[index], collision, _identity(len(index)), points, self.device, masks)
@@ -72,6 +81,7 @@ class ManiLongShotPolicy(Policy):
 
     @torch.no_grad()
     def reset(self, demo: Demo) -> None:
+        self.perception = dict.fromkeys(PERCEPTION, 0.0)
         demo = self.frames(demo)
         phases = decompose_vlm(*demo_signals(demo), self.vlm).phases if self.decompose == "vlm" else None
         self.demo = demo_table(demo, phases)
@@ -80,12 +90,13 @@ class ManiLongShotPolicy(Policy):
         cur = torch.arange(k - 1)
         post = (self.demo["phase"][cur] == PHASES.index("post-contact")) & self.positioning
         p = self.points["region"]
-        out = self.region_net(self._clouds(cur, p).points, self._clouds(cur + 1, p).points, post.to(self.device))
-        prob = out.probabilities().view(k - 1, p).cpu()
-        masks = prob > 0.5
-        top = prob.topk(MIN_REGION_POINTS, dim=1).indices
-        small = masks.sum(1) < MIN_REGION_POINTS
-        masks[small] = masks[small].scatter(1, top[small], True)
+        with self._timed("region"):
+            out = self.region_net(self._clouds(cur, p).points, self._clouds(cur + 1, p).points, post.to(self.device))
+            prob = out.probabilities().view(k - 1, p).cpu()
+            masks = prob > 0.5
+            top = prob.topk(MIN_REGION_POINTS, dim=1).indices
+            small = masks.sum(1) < MIN_REGION_POINTS
+            masks[small] = masks[small].scatter(1, top[small], True)
         self.regions = masks
         if self.routes:
             self.route_demo = self._clouds(torch.arange(k), self.points["router"]).points
@@ -105,16 +116,19 @@ class ManiLongShotPolicy(Policy):
     def act(self, obs: Observation) -> Action | None:
         if not isinstance(obs, Observation):
             raise TypeError(f"{self.name} acts on an Observation, got {type(obs).__name__}")
-        k = self.route(obs)
+        with self._timed("routing"):
+            k = self.route(obs)
         if k is None:
             return None
         self.decision += 1
         pm = self.points["matcher"]
         collision = torch.tensor([self.last_collision])
-        region = self._clouds(torch.tensor([k]), pm, self.regions[k : k + 1, :pm])
-        live = frame_clouds(observation_row(obs, self.gripper_open, pm), collision, _identity(1), pm, self.device)
-        match = self.matcher_net(region.points, live.points)
-        pose = match.pose(self.demo["action"][k : k + 1].float().to(self.device))
+        with self._timed("matching"):
+            region = self._clouds(torch.tensor([k]), pm, self.regions[k : k + 1, :pm])
+            live = frame_clouds(observation_row(obs, self.gripper_open, pm), collision, _identity(1), pm, self.device)
+            match = self.matcher_net(region.points, live.points)
+        with self._timed("procrustes"):
+            pose = match.pose(self.demo["action"][k : k + 1].float().to(self.device))
         action = Action(
             pose=pose.transform[0].double().cpu().numpy(),
             gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
