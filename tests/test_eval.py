@@ -340,7 +340,9 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
     planners = PlannerPool(batch.planner_arguments(), 0)
     short = Protocol(seeds=1, trials=2, budget=4)
     try:
-        bad, good = run_batch(batch, planners, [GarbagePolicy(), ReplayPolicy()], demo, TASK, [(0, 0), (0, 1)], short)
+        spy = SpyPolicy()
+        bad, good = run_batch(batch, planners, [GarbagePolicy(), spy], demo, TASK, [(0, 0), (0, 1)], short)
+        assert len(spy.seen) == 4 and all(type(o) is Observation for o in spy.seen), "no segmentation in a batch"
         qpos, tcp_q = batch.state()
         (crashed,) = planners.plan([PlanRequest(qpos[0], [None], tcp_q[0], [], True, False, ())])
         assert not crashed.success and crashed.reason.startswith("AttributeError"), "a crash is that plan's failure"
