@@ -11,6 +11,9 @@ import numpy as np
 from manilong_ms.cache import atomic_write_text
 
 PAPER = {
+    "ManiLong-CloseJar-v1": 96.8,
+    "ManiLong-MeatOffGrill-v1": 100.0,
+    "ManiLong-OpenDrawer-v1": 100.0,
     "ManiLong-TakeItemOutOfDrawer-v1": 76.0,
     "ManiLong-PutItemInDrawer-v1": 65.3,
     "ManiLong-StackBlocks-v1": 8.0,

@@ -170,7 +170,7 @@ def test_report_renders_a_table_with_ranks_and_the_paper_column(tmp_path):
     assert "physx_cpu; ManiSkill3 / SAPIEN physx_cuda (runs on different simulators" in render([a, c], tmp_path / "r2")
     assert "| task | level | manilong | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
     assert "| ManiLong-StackBlocks-v1 | LH-3 | 50.0 ± 50.0 | 0.0 ± 0.0 | 100.0 ± 0.0 | 8.0 |" in text
-    assert "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | 100.0 ± 0.0 | - |" in text
+    assert "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | 100.0 ± 0.0 | 100.0 |" in text
     assert "| **average rank** | | 1.00 | 2.00 | - | |" in text, "the privileged oracle is not ranked"
     assert "| ManiLong-StackBlocks-v1 | 12 | 1.50 (0/2) | 0.00 (0/2) | 3.00 (0/2) |" in text
     for plot in ("success.png", "interactions.png"):
