@@ -202,7 +202,7 @@ def render(runs: list[Path], out: Path) -> str:
         vals = [r["summary"][key] for r in results]
         cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
         lines.append(f"| **{key.replace('_', ' ')}** | | " + " | ".join(cells) + f" | {PAPER_MEANS[key]:.1f} |")
-    for level in sorted({lv for r in results for lv in r["summary"]["levels"]}):
+    for level in sorted({lv for r in results for lv in r["summary"]["levels"]} - {"SH"}):  # SH: the sh mean
         vals = [r["summary"]["levels"].get(level) for r in results]
         cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
         lines.append(f"| {level} mean | | " + " | ".join(cells) + " | |")

@@ -189,7 +189,7 @@ def test_runs_of_one_policy_evaluated_apart_are_one_column(tmp_path):
     text = render(runs, tmp_path / "report")
     assert "| task | level | manilong | replay | paper (ManiLong-Shot) |" in text
     assert "| **sh mean** | | 50.0 | 0.0 | 90.4 |" in text and "| **lh mean** | | 0.0 | 0.0 | 30.2 |" in text
-    assert "| **average rank** | | 1.25 | 1.75 | |" in text
+    assert "| **average rank** | | 1.25 | 1.75 | |" in text and "| SH mean |" not in text, "SH has one row"
     with pytest.raises(ReportError, match="ManiLong-OpenDrawer-v1 is in two runs of manilong"):
         render([runs[0], _fake_results("manilong", {sh: [True, True]}, tmp_path / "again")], tmp_path / "r")
     longer = json.loads((runs[1] / "results.json").read_text())
@@ -296,11 +296,14 @@ def test_the_committed_slice_results_render(tmp_path):
     """The README's table comes from results/slice-oneshot; the stored results.json files still render."""
     from pathlib import Path
 
-    root = Path(__file__).parent.parent / "results" / "slice-oneshot"
-    text = render([root / p for p in ("manilong", "imop", "replay", "oracle")], tmp_path)
+    root = Path(__file__).parent.parent / "results"
+    policies = ("manilong", "imop", "replay", "oracle")
+    runs = [root / part / p for p in policies for part in ("slice-oneshot", "slice-oneshot-sh")]
+    text = render(runs, tmp_path)
     assert "| task | level | manilong | imop | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
-    assert text.count("| ManiLong-") == 8, "4 tasks in the success table and 4 in the interactions table"
-    assert "Episodes per run: manilong 500, imop 500, replay 500, oracle (privileged) 500" in text
+    assert text.count("| ManiLong-") == 14, "7 tasks in the success table and 7 in the interactions table"
+    assert "Episodes per run: manilong 875, imop 875, replay 875, oracle (privileged) 875" in text
+    assert "| **sh mean** | | 7.2 | 13.3 | 8.3 | 100.0 | 90.4 |" in text
 
 
 def test_lockstep_holds_the_last_target_of_shorter_paths_and_the_pose_of_envs_without_one():
