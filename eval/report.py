@@ -121,7 +121,7 @@ def _plots(results: list[dict], tasks: list[str], out: Path) -> None:
     ax.set_xticklabels([t.replace("ManiLong-", "").replace("-v1", "") for t in tasks], rotation=20, fontsize=8)
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # beside the bars, never over them
     fig.tight_layout()
     fig.savefig(out / "success.png", dpi=120)
     plt.close(fig)
