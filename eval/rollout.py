@@ -275,10 +275,12 @@ def one_shot_demos(data: Path, task: str, all_variations: bool = False) -> dict[
             f"(manilong generate --task {task} --split {split})"
         )
     demos = {}
-    for path in paths:
+    for k, path in zip(indices, paths, strict=True):
         variation = load_demo(path).reset_options.get("variation")
         if variation is None:
             raise DemoError(f"{path} does not record its task variation (an older demo): regenerate it")
+        if all_variations and variation != k:
+            raise DemoError(f"{path} shows variation {variation}, not {k}: not a {VARIATIONS} split episode")
         demos[variation] = path
     return demos
 

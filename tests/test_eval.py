@@ -138,8 +138,13 @@ def test_a_missing_variation_demonstration_is_named(variation_data, tmp_path):
     import shutil
 
     shutil.copytree(variation_data, tmp_path / "data")
-    (tmp_path / "data" / TASK / "variations" / "episode_000001.h5").unlink()
+    split = tmp_path / "data" / TASK / "variations"
+    (split / "episode_000001.h5").unlink()
     with pytest.raises(DemoError, match=r"1 one-shot demonstration\(s\) missing, e.g. .*episode_000001.h5"):
+        one_shot_demos(tmp_path / "data", TASK, all_variations=True)
+    for ext in ("h5", "json"):  # variation 0's demonstration where variation 1's belongs
+        shutil.copy(split / f"episode_000000.{ext}", split / f"episode_000001.{ext}")
+    with pytest.raises(DemoError, match="episode_000001.h5 shows variation 0, not 1"):
         one_shot_demos(tmp_path / "data", TASK, all_variations=True)
     with pytest.raises(SystemExit, match="has 3 variations, not 5"):
         generate(TASK, split="variations", num_demos=5, out=tmp_path / "more")
