@@ -100,7 +100,11 @@ def average_ranks(runs: list[dict], tasks: list[str]) -> list[float]:
 
 
 def _label(results: dict) -> str:
-    return f"{results['policy']} (privileged)" if results.get("privileged") else results["policy"]
+    """The policy's name, with ManiLong-Shot's ablation flags, and "(privileged)" for the oracle."""
+    name, config = results["policy"], results.get("config", {})
+    if name == "manilong":
+        name += "-no-positioning" * (config.get("positioning") is False) + "-vlm" * (config.get("decompose") == "vlm")
+    return f"{name} (privileged)" if results.get("privileged") else name
 
 
 def _plots(results: list[dict], tasks: list[str], out: Path) -> None:
@@ -177,7 +181,8 @@ def render(runs: list[Path], out: Path) -> str:
     tasks = sorted({t for r in results for t in r["tasks"]})
     names = [_label(r) for r in results]
     ranked = [r for r in results if not r.get("privileged")]
-    ranks = iter(average_ranks(ranked, tasks))
+    shared = [t for t in tasks if all(t in r["tasks"] for r in ranked)]  # a rank needs every ranked run's result
+    ranks = iter(average_ranks(ranked, shared))
     rank_cells = ["-" if r.get("privileged") else f"{next(ranks):.2f}" for r in results]
     simulators = sorted({r["simulator"] for r in results})
     lines = [
@@ -206,7 +211,8 @@ def render(runs: list[Path], out: Path) -> str:
         vals = [r["summary"]["levels"].get(level) for r in results]
         cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
         lines.append(f"| {level} mean | | " + " | ".join(cells) + " | |")
-    lines.append("| **average rank** | | " + " | ".join(rank_cells) + " | |")
+    rank_label = "average rank" if len(shared) == len(tasks) else f"average rank ({len(shared)} shared tasks)"
+    lines.append(f"| **{rank_label}** | | " + " | ".join(rank_cells) + " | |")
     lines += [
         "",
         "Interactions completed per episode (mean; a pick-and-place is 3) of those the task needs, and episodes "
