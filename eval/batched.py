@@ -21,13 +21,19 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+import sapien
 import torch
 
 from manilong_ms.agents.planner import Box, MotionPlanner, PlanResult
 from manilong_ms.geometry import poses_near
-
-SETTLE_STEPS, SETTLE_TOL = 15, 2e-3  # as Executor.move
-GRIPPER_STEPS = 12  # as Executor.set_gripper
+from manilong_ms.tasks.solver import (
+    GRIPPER_CLOSED_ACTION,
+    GRIPPER_OPEN_ACTION,
+    GRIPPER_STEPS,
+    SETTLE_STEPS,
+    SETTLE_TOL,
+    plan_to_goals,
+)
 
 
 def lockstep(paths: dict[int, np.ndarray], hold: np.ndarray) -> np.ndarray:
@@ -129,11 +135,7 @@ class ProcessBatch:
         return [value for _, value in replies]
 
     def planner_arguments(self) -> dict:
-        self._conns[0].send(("planner_arguments", ()))
-        ok, value = self._conns[0].recv()
-        if not ok:
-            raise RuntimeError(value)
-        return value
+        return self._all("planner_arguments")[0]  # the same robot in every process
 
     def reset(self, seeds: list[int], options: dict) -> None:
         self._all("reset", [([s], options) for s in seeds])
@@ -191,8 +193,6 @@ def _init_planner(arguments: dict) -> None:
 
 
 def _plan(request: PlanRequest) -> PlanResult:
-    from manilong_ms.tasks.solver import plan_to_goals
-
     planner = _PLANNER["planner"]
     r = request
     try:
@@ -230,7 +230,6 @@ def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, epi
     from manilong_ms.datasets import episode_seed
     from manilong_ms.eval.rollout import DEFAULT_BUDGET, EpisodeResult, action_record, motion_goals
     from manilong_ms.tasks.registry import get_task
-    from manilong_ms.tasks.solver import GRIPPER_CLOSED_ACTION, GRIPPER_OPEN_ACTION
 
     n = len(episodes)
     budget = protocol.budget or DEFAULT_BUDGET[get_task(task).level[:2]]
@@ -300,12 +299,11 @@ def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, epi
             movers = [k for k, a in actions.items() if not poses_near(a.pose, observations[k][0].tcp_pose)]
             if movers:
                 obstacles = batch.obstacles()
-                qpos, tcp_q = batch.state()
                 requests = [
                     PlanRequest(
-                        qpos[k],
+                        observations[k][0].qpos,  # nothing has moved since the observation
                         motion_goals(actions[k], gripper[k] > 0),
-                        tcp_q[k],
+                        sapien.Pose(observations[k][0].tcp_pose).q,
                         obstacles[k],
                         actions[k].collision,
                         not actions[k].collision,

@@ -429,7 +429,7 @@ def summarize(
     from manilong_ms.policy import PRIVILEGED
     from manilong_ms.tasks.registry import get_task
 
-    tasks = {}
+    tasks, kept = {}, []
     for task in sorted(demos):
         mine = [  # this protocol's episodes: a folder may also hold those of a larger or another variation's run
             r
@@ -439,18 +439,17 @@ def summarize(
             and r["seed"] < protocol.seeds
             and r["trial"] < protocol.trials
         ]
-        per_seed = []
-        for s in range(protocol.seeds):
-            seed_rows = [r for r in mine if r["seed"] == s]
-            if seed_rows:
-                per_seed.append(float(np.mean([r["success"] for r in seed_rows])))
+        kept += mine
+
+        def rates(key: str, values, mine=mine) -> dict:
+            """Success rate of the episodes with each of ``values`` of ``key`` (those that have any)."""
+            groups = {v: [r["success"] for r in mine if r.get(key) == v] for v in values}
+            return {v: float(np.mean(oks)) for v, oks in groups.items() if oks}
+
+        per_seed = list(rates("seed", range(protocol.seeds)).values())
+        per_variation = {str(v): rate for v, rate in rates("variation", sorted(demos[task])).items()}
         info = get_task(task).info()
         decisions = sum(r["decisions"] for r in mine)
-        per_variation = {}
-        for v in sorted(demos[task]):
-            oks = [r["success"] for r in mine if r.get("variation") == v]
-            if oks:
-                per_variation[str(v)] = float(np.mean(oks))
         tasks[task] = dict(
             level=info.level,
             num_interactions=info.num_interactions,
@@ -485,7 +484,7 @@ def summarize(
         protocol=asdict(protocol),
         config=config,
         versions=dict(manilong_ms=manilong_ms.__version__, mani_skill=mani_skill.__version__, torch=torch.__version__),
-        simulator="ManiSkill3 / SAPIEN " + " + ".join(sorted({r.get("simulator", "physx_cpu") for r in rows})),
+        simulator="ManiSkill3 / SAPIEN " + " + ".join(sorted({r.get("simulator", "physx_cpu") for r in kept})),
         tasks=tasks,
         summary=summary_of(tasks),
     )

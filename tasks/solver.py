@@ -20,6 +20,10 @@ from manilong_ms.tasks.registry import get_solver
 
 GRIPPER_OPEN_ACTION = 1.0  # the gripper controller's action is normalised: 1 open (0.04 m), -1 closed
 GRIPPER_CLOSED_ACTION = -1.0
+SETTLE_STEPS, SETTLE_TOL = 15, 2e-3
+"""after a motion, hold its last target for up to this many steps until every arm joint is this close (rad)"""
+GRIPPER_STEPS = 12
+"""control steps a gripper action is given"""
 
 
 class SolverFailed(RuntimeError):
@@ -79,8 +83,8 @@ class Executor:
         linear: bool = False,
         ignore: tuple[str, ...] = (),
         label: str = "move",
-        settle: int = 15,
-        tol: float = 2e-3,
+        settle: int = SETTLE_STEPS,
+        tol: float = SETTLE_TOL,
     ) -> PlanResult:
         """Plans to ``pose`` (screw, then RRT-Connect; a list gives equivalent goals, e.g. a symmetric grasp and
         its 180-degree flip, tried from the orientation nearest the current TCP's), follows the plan, then holds
@@ -103,7 +107,7 @@ class Executor:
         self.log.append(f"{label}: {result.method} {len(result.path)} steps")
         return result
 
-    def set_gripper(self, value: float, label: str, steps: int = 12) -> None:
+    def set_gripper(self, value: float, label: str, steps: int = GRIPPER_STEPS) -> None:
         self.decision(label)
         self.gripper = value
         arm_q = self.qpos()[:7]
