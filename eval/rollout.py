@@ -301,7 +301,9 @@ def evaluate_policy(
     ``one_shot_demos``), writes ``out/results.json`` and logs the per-task success, a table and the videos to wandb
     (``wandb_mode``: offline, online or disabled). ``num_envs`` > 0: batches of that many episodes in lockstep
     (``manilong_ms.eval.batched``; ``backend`` cuda: one physx_cuda env, cpu: single-env processes, auto: cuda
-    when present) with ``workers`` planner processes, no videos; else a pool of ``workers`` single-env processes."""
+    when present) with ``workers`` planner processes; else a pool of ``workers`` single-env processes. Videos are
+    rendered in that pool; a batched run renders them afterwards by re-running each task's first success and
+    first failure there (on a single physx_cpu env, named by the outcome of that re-run)."""
     out.mkdir(parents=True, exist_ok=True)
     done = finished(out)
     videos = str(out / "videos")
@@ -325,18 +327,19 @@ def evaluate_policy(
             if backend == "auto":
                 backend = "cuda" if torch.cuda.is_available() else "cpu"
             _run_batched(policy_name, make_policy, jobs, protocol, num_envs, workers, backend, write)
-        else:
-            threads = max(1, 2 // max(workers, 1))
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(
-                max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(make_policy, threads)
-            ) as pool:
-                futures = [pool.submit(_episode_job, *job) for job in jobs]
-                for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
-                    write(fut.result())
-                reruns = [pool.submit(_episode_job, *job) for job in _missing_videos(out, demos, protocol)]
-                for fut in as_completed(reruns):
-                    fut.result()
+            jobs = []
+        # the pool's workers start on the first job: a batched run starts them only for its videos
+        threads = max(1, 2 // max(workers, 1))
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(
+            max_workers=max(workers, 1), mp_context=ctx, initializer=_init_worker, initargs=(make_policy, threads)
+        ) as pool:
+            futures = [pool.submit(_episode_job, *job) for job in jobs]
+            for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
+                write(fut.result())
+            reruns = [pool.submit(_episode_job, *job) for job in _missing_videos(out, demos, protocol)]
+            for fut in as_completed(reruns):
+                fut.result()
     results = summarize(policy_name, list(finished(out).values()), demos, protocol, config or {})
     atomic_write_text(out / "results.json", json.dumps(results, indent=2))
     if wandb_mode != "disabled":

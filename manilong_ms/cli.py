@@ -385,7 +385,8 @@ def evaluate(
     Writes OUT/results.json, OUT/episodes.jsonl and VIDEOS mp4s per task to OUT/videos; rerunning skips finished
     episodes. WORKERS single-env processes run the episodes; with NUM_ENVS > 0 batches of NUM_ENVS episodes run in
     lockstep instead (BACKEND cuda: one physx_cuda env; cpu: single-env processes; auto: cuda when present), with
-    WORKERS motion-planner processes and no videos."""
+    WORKERS motion-planner processes; their videos come from re-running each task's first success and failure on
+    a single CPU env."""
     from manilong_ms.datasets import SLICE_ONESHOT
     from manilong_ms.demos import DemoError
     from manilong_ms.eval.rollout import Protocol, evaluate_policy, one_shot_demos

@@ -125,6 +125,25 @@ def test_the_oracle_solves_most_new_layouts(demos, task):
 
 
 @pytest.mark.slow
+def test_the_oracle_turns_the_hand_in_place_where_the_demo_did(tmp_path):
+    """The drawer solvers' ready move turns the hand at the rest position: carried by the chest it lands wherever
+    the chest moved (out of reach for the bottom drawer on most layouts); relative to the gripper it stays put."""
+    generate(DRAWER, num_demos=1, split="variations", out=tmp_path)
+    demo = load_demo(tmp_path / DRAWER / "variations" / "episode_000000.h5")
+    assert demo.reset_options == {"variation": 0} and demo.decisions[0]["label"] == "ready"
+    env, planner = env_and_planner(DRAWER, video=False)
+    results, references = [], []
+    for t in range(4):
+        oracle = OraclePolicy()
+        results.append(run_episode(env, planner, oracle, demo, DRAWER, 0, t, Protocol(1, 4)))
+        references.append(oracle.references[0])
+        rest = oracle.table["tcp"][0].double().numpy()[:3, 3]  # every layout resets the arm to the same rest pose
+        assert np.allclose(np.array(results[-1].actions[0]["pose"])[:3, 3], rest, atol=0.005), "the hand turns in place"
+    assert references == ["gripper"] * 4
+    assert sum(r.success for r in results) >= 3, [r.failure for r in results]
+
+
+@pytest.mark.slow
 def test_imop_steps_through_the_keyframes_in_order_and_then_stops(demos):
     demo = load_demo(demos[DRAWER])
     frames = keyframe_decisions(demo)

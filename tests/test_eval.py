@@ -335,7 +335,7 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
 
     demo = load_demo(demo_path)
     demos = {TASK: {demo.reset_options["variation"]: demo_path}}
-    protocol = Protocol(seeds=1, trials=3)
+    protocol = Protocol(seeds=1, trials=3, videos=1)
     oracle = policy_factory("oracle")
     evaluate_policy("oracle", oracle, demos, tmp_path / "pool", protocol, wandb_mode="disabled")
     batched = evaluate_policy(  # 3 episodes in batches of 2: the second batch has a spare env
@@ -349,6 +349,7 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
 
     assert rows("batched") == rows("pool") and batched["tasks"][TASK]["success_mean"] > 0
     assert "physx_cpu" in batched["simulator"]
+    assert list((tmp_path / "batched" / "videos").glob(f"{TASK}_var*_success.mp4")), "its first success, re-rendered"
 
     batch = ProcessBatch(TASK, 2)
     planners = PlannerPool(batch.planner_arguments(), 0)

@@ -6,8 +6,10 @@ Per decision the demo's frames are taken in order (no routing), and frame k's ac
 k + 1) is carried into the live scene by the kind of motion the demo made:
 
 - a gripper-only frame (A_k is the frame's own TCP pose) keeps the live TCP where it is;
-- a motion without collision checking (the demo's short linear approach, lift, pull, lower, retreat) is relative
-  to the gripper: A = TCP_live TCP_k^-1 A_k;
+- a motion without collision checking (the demo's short linear approach, lift, pull, lower, retreat) and a turn
+  of the hand in place (the TCP stays where it is, as in the drawer solvers' ready move at the rest position) are
+  relative to the gripper: A = TCP_live TCP_k^-1 A_k (carried by an object, a turn in place at the rest position
+  lands wherever that object moved, often out of reach);
 - a planned, collision-checked motion is relative to its invariant region: the segment of frame k nearest to
   where the interaction it leads to happens (the TCP of the next gripper-only frame, when only motions without
   collision checking lie between; otherwise A_k itself), leaving out what the gripper holds and the static table,
@@ -63,6 +65,8 @@ class OraclePolicy(Policy):
         actions, tcps = self.table["action"].double().numpy(), self.table["tcp"].double().numpy()
         self.gripper_only = [poses_near(a, t) for a, t in zip(actions, tcps, strict=True)]
         """per frame: its action is its own TCP pose (only the gripper moves)"""
+        self.in_place = [poses_near(a, t, degrees=180.0) for a, t in zip(actions, tcps, strict=True)]
+        """per frame: its action leaves the TCP where it is (the gripper moves or the hand turns)"""
         self.references: list[str] = []
         """per decision: what the action was carried by (``hold``, ``gripper``, or ``<segment>:<pairs|pose>``)"""
 
@@ -75,7 +79,7 @@ class OraclePolicy(Policy):
         collision = bool(self.table["collision"][k])
         if self.gripper_only[k]:
             pose, reference = obs.tcp_pose, "hold"
-        elif not collision:
+        elif not collision or self.in_place[k]:
             tcp = self.table["tcp"][k].double().numpy()
             pose, reference = obs.tcp_pose @ np.linalg.inv(tcp) @ target, "gripper"
         else:
