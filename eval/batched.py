@@ -1,4 +1,5 @@
-"""Batched one-shot rollouts: a batch of episodes advanced decision by decision in lockstep.
+"""The rollout loop: a batch of one-shot episodes advanced decision by decision in lockstep (a single episode, as
+the CPU worker pool runs them, is a batch of one on that worker's env and planner).
 
 A batch is either one ManiSkill env holding ``num_envs`` episodes (``SceneBatch`` on ``physx_cuda``: one batched
 point-cloud capture per decision round, every sub-scene stepped at once) or a vector of single-env CPU processes,
@@ -6,8 +7,8 @@ each a one-env ``SceneBatch`` (``ProcessBatch``: physx_cpu holds one env, so thi
 and is tested, without a GPU). Each round: observe every env, let each active episode's policy act, plan every
 motion in a pool of motion-planner processes, follow the joint paths in lockstep (a shorter path holds its last
 target, an env without a motion holds its last target), then set the grippers that change, likewise. An episode
-ends as in ``rollout.run_episode`` (the policy is done, success, the budget, a planning failure, or an exception in
-that episode only) and its success is read when it ends; ended episodes hold still until the batch is done.
+ends when its policy is done, on success, on its decision budget, on a planning failure, or on an exception in
+that episode only and its success is read when it ends; ended episodes hold still until the batch is done.
 Env ``i`` is reset on its own with its episode's seed, so its layout is the one a single CPU env gets for that
 seed. A round's seconds are shared among the episodes active in it.
 """
@@ -35,6 +36,35 @@ from manilong_ms.tasks.solver import (
     plan_to_goals,
 )
 
+HALF_TURN = np.diag([-1.0, -1.0, 1.0, 1.0])
+"""a half turn about the TCP's approach (z) axis"""
+
+
+def action_record(action) -> dict:
+    """An action as the episode record keeps it."""
+    return dict(
+        pose=np.round(action.pose, 5).tolist(),
+        gripper_open=action.gripper_open,
+        collision=action.collision,
+        demo_step=action.demo_step,
+    )
+
+
+def motion_goals(action, gripper_open: bool) -> list[sapien.Pose]:
+    """The action's pose and, while the gripper is open, its half turn about the approach axis (an open
+    parallel-jaw gripper is the same after it)."""
+    goals = [sapien.Pose(action.pose)]
+    if gripper_open:
+        goals.append(sapien.Pose(action.pose @ HALF_TURN))
+    return goals
+
+
+def held_objects(base) -> list[tuple[str, ...]]:
+    """Per env, the names of what the gripper holds."""
+    objects = base.graspable_objects()
+    mask = base.agent.grasped(list(objects.values())).cpu().numpy()
+    return [tuple(name for name, grasped in zip(objects, row, strict=True) if grasped) for row in mask]
+
 
 def lockstep(paths: dict[int, np.ndarray], hold: np.ndarray) -> np.ndarray:
     """(T, n, 7) joint targets following every env's path at once: T is the longest path's length; a shorter path
@@ -49,16 +79,22 @@ def lockstep(paths: dict[int, np.ndarray], hold: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------------ batches
 class SceneBatch:
-    """One env holding ``num_envs`` episodes (physx_cuda; physx_cpu holds one)."""
+    """One env holding the batch's episodes, one per sub-scene (physx_cuda; physx_cpu holds one): a
+    ``make_demo_env`` env, possibly wrapped (a video recorder around it sees every step)."""
 
-    def __init__(self, task: str, num_envs: int = 1, sim_backend: str = "physx_cpu"):
+    def __init__(self, env):
+        self.env = env
+        self.base = env.unwrapped
+        self.n = self.base.num_envs
+        self.sim_backend = self.base.backend.sim_backend
+
+    @classmethod
+    def make(cls, task: str, num_envs: int = 1, sim_backend: str = "physx_cpu") -> SceneBatch:
         from manilong_ms.demos import make_demo_env
 
-        self.env = make_demo_env(task, num_envs=num_envs, sim_backend=sim_backend)
-        self.env.reset(seed=0)
-        self.base = self.env.unwrapped
-        self.n = num_envs
-        self.sim_backend = sim_backend
+        env = make_demo_env(task, num_envs=num_envs, sim_backend=sim_backend)
+        env.reset(seed=0)
+        return cls(env)
 
     def planner_arguments(self) -> dict:
         return MotionPlanner.arguments(self.env)
@@ -81,8 +117,6 @@ class SceneBatch:
         self.env.step(torch.as_tensor(actions, dtype=torch.float32, device=self.base.device))
 
     def held(self) -> list[tuple[str, ...]]:
-        from manilong_ms.eval.rollout import held_objects
-
         return held_objects(self.base)
 
     def success(self) -> np.ndarray:
@@ -97,7 +131,7 @@ def _batch_worker(conn, task: str) -> None:
     import manilong_ms.tasks  # noqa: F401
 
     torch.set_num_threads(1)
-    batch = SceneBatch(task)
+    batch = SceneBatch.make(task)
     while True:
         name, args = conn.recv()
         if name == "close":
@@ -168,8 +202,8 @@ class ProcessBatch:
 def make_batch(task: str, num_envs: int, backend: str) -> SceneBatch | ProcessBatch:
     """``cuda``: one env of ``num_envs`` on physx_cuda; ``cpu``: ``num_envs`` single-env processes."""
     if backend == "cuda":
-        return SceneBatch(task, num_envs, "physx_cuda")
-    return SceneBatch(task) if num_envs == 1 else ProcessBatch(task, num_envs)
+        return SceneBatch.make(task, num_envs, "physx_cuda")
+    return SceneBatch.make(task) if num_envs == 1 else ProcessBatch(task, num_envs)
 
 
 # ------------------------------------------------------------------------------------------------ planning
@@ -203,13 +237,17 @@ def _plan(request: PlanRequest) -> PlanResult:
 
 
 class PlannerPool:
-    """Motion planners in ``workers`` processes (0: in this process), one request per env and round."""
+    """Motion planners in ``workers`` processes built from ``arguments`` (``MotionPlanner.arguments``), or with
+    ``workers`` 0 in this process (``planner``: this process's own, else one built from ``arguments``); one
+    request per env and round."""
 
-    def __init__(self, arguments: dict, workers: int):
+    def __init__(self, arguments: dict | None = None, workers: int = 0, planner: MotionPlanner | None = None):
         self._pool = None
         if workers > 0:
             ctx = mp.get_context("spawn")
             self._pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_planner, initargs=(arguments,))
+        elif planner is not None:
+            _PLANNER["planner"] = planner
         else:
             _init_planner(arguments)
 
@@ -224,11 +262,16 @@ class PlannerPool:
 
 
 # ------------------------------------------------------------------------------------------------ rollouts
+def _crash(err: Exception) -> str:
+    """An episode's failure reason for an exception raised in it: the error and the line that raised it."""
+    return f"{type(err).__name__}: {err} | {traceback.format_exc(limit=3).splitlines()[-2].strip()}"
+
+
 def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, episodes: list[tuple[int, int]], protocol):
     """Runs ``episodes`` ((seed, trial) pairs, at most ``batch.n``) of ``task`` at once, episode k in env k with
     ``policies[k]``; returns their ``EpisodeResult``s. Never raises for what happens inside an episode."""
     from manilong_ms.datasets import episode_seed
-    from manilong_ms.eval.rollout import DEFAULT_BUDGET, EpisodeResult, action_record, motion_goals
+    from manilong_ms.eval.rollout import DEFAULT_BUDGET, EpisodeResult
     from manilong_ms.tasks.registry import get_task
 
     n = len(episodes)
@@ -268,7 +311,10 @@ def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, epi
     try:
         batch.reset(seeds, demo.reset_options)
         for k in range(n):
-            policies[k].reset(demo)
+            try:
+                policies[k].reset(demo)
+            except Exception as err:
+                end(k, _crash(err))
         qpos, _ = batch.state()
         targets = qpos[:, :7].astype(np.float64)
         lap("reset", range(n))
@@ -284,7 +330,7 @@ def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, epi
                     obs, seg = observations[k]
                     action = policies[k].act(obs, seg) if policies[k].privileged else policies[k].act(obs)
                 except Exception as err:
-                    end(k, f"{type(err).__name__}: {err} | {traceback.format_exc(limit=3).splitlines()[-2].strip()}")
+                    end(k, _crash(err))
                     continue
                 if action is None:
                     active[k] = False

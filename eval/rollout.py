@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import time
-import traceback
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -28,17 +27,12 @@ from pathlib import Path
 import gymnasium as gym
 import imageio
 import numpy as np
-import sapien
 from tqdm import tqdm
 
 import manilong_ms
 from manilong_ms.cache import atomic_write_text
-from manilong_ms.datasets import episode_seed
-from manilong_ms.geometry import poses_near
 
 DEFAULT_BUDGET = {"SH": 25, "LH": 50}
-HALF_TURN = np.diag([-1.0, -1.0, 1.0, 1.0])
-"""a half turn about the TCP's approach (z) axis"""
 TIMING = ("reset", "observe", "policy", "planning", "execution")
 """parts of an episode's time: env + policy reset, point-cloud capture, the policy's act (perception), motion
 planning, following the plans in simulation (and gripper actions)"""
@@ -81,121 +75,13 @@ class EpisodeResult:
     actions: list[dict] = field(default_factory=list)
 
 
-class _TimedPlanner:
-    """The motion planner, with the seconds spent in ``plan`` added to ``timing['planning']``."""
-
-    def __init__(self, planner, timing: dict):
-        self._planner, self._timing = planner, timing
-
-    def plan(self, *args, **kwargs):
-        start = time.perf_counter()
-        try:
-            return self._planner.plan(*args, **kwargs)
-        finally:
-            self._timing["planning"] += time.perf_counter() - start
-
-    def __getattr__(self, name):
-        return getattr(self._planner, name)
-
-
-def action_record(action) -> dict:
-    """An action as the episode record keeps it."""
-    return dict(
-        pose=np.round(action.pose, 5).tolist(),
-        gripper_open=action.gripper_open,
-        collision=action.collision,
-        demo_step=action.demo_step,
-    )
-
-
-def motion_goals(action, gripper_open: bool) -> list[sapien.Pose]:
-    """The action's pose and, while the gripper is open, its half turn about the approach axis (an open
-    parallel-jaw gripper is the same after it)."""
-    goals = [sapien.Pose(action.pose)]
-    if gripper_open:
-        goals.append(sapien.Pose(action.pose @ HALF_TURN))
-    return goals
-
-
-def held_objects(base) -> list[tuple[str, ...]]:
-    """Per env, the names of what the gripper holds."""
-    objects = base.graspable_objects()
-    mask = base.agent.grasped(list(objects.values())).cpu().numpy()
-    return [tuple(name for name, grasped in zip(objects, row, strict=True) if grasped) for row in mask]
-
-
 def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, protocol: Protocol) -> EpisodeResult:
-    """One evaluation episode on this process's env; never raises for what happens inside the episode."""
-    from manilong_ms.tasks.registry import get_task
-    from manilong_ms.tasks.solver import GRIPPER_CLOSED_ACTION, GRIPPER_OPEN_ACTION, Executor, SolverFailed
+    """One evaluation episode on this process's single env and motion planner: a batch of one episode
+    (``batched.run_batch``, the one rollout loop); never raises for what happens inside the episode."""
+    from manilong_ms.eval.batched import PlannerPool, SceneBatch, run_batch
 
-    base = env.unwrapped
-    budget = protocol.budget or DEFAULT_BUDGET[get_task(task).level[:2]]
-    env_seed = episode_seed("eval", seed * protocol.trials + trial)
-    start = time.perf_counter()
-    result = EpisodeResult(task, policy.name, seed, trial, env_seed, False, 0, 0, 0, demo.reset_options["variation"])
-    held: tuple[str, ...] = ()
-    interactions = 0
-    timing = result.timing
-    clock = time.perf_counter()
-
-    def lap(part: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        timing[part] += now - clock
-        clock = now
-
-    try:
-        env.reset(seed=env_seed, options=dict(demo.reset_options))
-        planner.set_obstacles(base.planning_obstacles())
-        executor = Executor(env, _TimedPlanner(planner, timing))
-        policy.reset(demo)
-        lap("reset")
-        for _ in range(budget):
-            obs, seg = base.observe()
-            lap("observe")
-            action = policy.act(obs, seg) if policy.privileged else policy.act(obs)  # only the oracle sees seg
-            lap("policy")
-            planned = timing["planning"]
-            if action is None:
-                break
-            result.decisions += 1
-            result.actions.append(action_record(action))
-            if not np.all(np.isfinite(action.pose)):
-                raise SolverFailed(f"decision {result.decisions}: the policy returned a non-finite pose")
-            if not poses_near(action.pose, obs.tcp_pose):  # else a gripper-only action
-                executor.move(
-                    motion_goals(action, executor.gripper > 0),
-                    collision=action.collision,
-                    linear=not action.collision,
-                    ignore=held,  # what the gripper holds moves with it: not an obstacle
-                    label=f"decision_{result.decisions}",
-                )
-            if action.gripper_open != (executor.gripper > 0):
-                executor.set_gripper(
-                    GRIPPER_OPEN_ACTION if action.gripper_open else GRIPPER_CLOSED_ACTION,
-                    label=f"gripper_{result.decisions}",
-                )
-                holding = held_objects(base)[0]
-                if held and not holding:
-                    interactions += 3
-                held = holding
-            lap("execution")
-            timing["execution"] -= timing["planning"] - planned  # planning happened inside the motion
-            if bool(base.evaluate()["success"][0]):
-                break
-    except SolverFailed as err:
-        result.planner_failures += 1
-        result.failure = f"planner: {err}"
-    except Exception as err:  # an episode's crash is its failure, not the run's
-        result.failure = f"{type(err).__name__}: {err} | {traceback.format_exc(limit=3).splitlines()[-2].strip()}"
-    try:
-        result.success = bool(base.evaluate()["success"][0])
-    except Exception as err:
-        result.failure = result.failure or f"evaluate: {err}"
-    result.interactions = interactions + (2 if held else 0)
-    result.perception = dict(policy.perception)
-    result.seconds = time.perf_counter() - start
+    batch, planners = SceneBatch(env), PlannerPool(planner=planner)
+    (result,) = run_batch(batch, planners, [policy], demo, task, [(seed, trial)], protocol)
     return result
 
 
