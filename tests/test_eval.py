@@ -58,6 +58,10 @@ def test_garbage_poses_fail_the_episode_without_crashing_the_run(demo_path):
     protocol = Protocol(seeds=1, trials=2, budget=3)
     bad = run_episode(env, planner, GarbagePolicy(), demo, TASK, 0, 0, protocol)
     assert not bad.success and bad.planner_failures == 1 and bad.failure.startswith("planner:")
+    broken = ReplayPolicy()
+    broken.reset = lambda demo: 1 / 0
+    crashed = run_episode(env, planner, broken, demo, TASK, 0, 0, protocol)
+    assert crashed.failure.startswith("ZeroDivisionError") and crashed.decisions == 0 and not crashed.success
     # the same env goes on to the next episode
     good = run_episode(env, planner, ReplayPolicy(), demo, TASK, 0, 1, protocol)
     assert good.decisions == 3 and good.failure == ""
