@@ -412,6 +412,47 @@ def evaluate(
     print(json.dumps(dict(out=str(out), summary=results["summary"])))
 
 
+def diagnose(
+    out: Path,
+    data: Path,
+    policy: Literal["manilong", "imop"] = "manilong",
+    tasks: list[str] | None = None,
+    suite: Literal["slice"] | None = None,
+    seeds: int = 1,
+    trials: int = 10,
+    budget: int = 0,
+    checkpoint: Path | None = None,
+    positioning: bool = True,
+) -> None:
+    """Where POLICY's perception loses: the privileged oracle drives SEEDS x TRIALS evaluation episodes of each
+    task (as in ``eval``), POLICY acts beside it on the same observations, and per decision its demo step and pose
+    are compared with the oracle's. Writes OUT/diagnosis.json (routing accuracy, pose errors over all decisions,
+    the correctly routed ones and per phase), OUT/diagnosis.png and OUT/episodes.jsonl; resumable."""
+    from manilong_ms.datasets import SLICE_ONESHOT
+    from manilong_ms.demos import DemoError
+    from manilong_ms.eval.diagnose import TOLERANCE
+    from manilong_ms.eval.diagnose import diagnose as run
+    from manilong_ms.eval.rollout import Protocol, one_shot_demos
+    from manilong_ms.policy import policy_factory
+
+    chosen = list(tasks or []) + (list(SLICE_ONESHOT) if suite == "slice" else [])
+    if not chosen:
+        raise DemoError("diagnose: give --tasks or --suite")
+    demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
+    make = policy_factory(policy, checkpoint, positioning)
+    config = dict(policy=policy, checkpoint=str(checkpoint) if checkpoint else "default", positioning=positioning)
+    result = run(policy, make, demos, out, Protocol(seeds, trials, budget), config)
+    print(f"{'task':34s} routing  cm (median)  deg (median)  within {TOLERANCE[0]:g} cm / {TOLERANCE[1]:g} deg")
+    for task, row in result["tasks"].items():
+        e = row["all"]
+        if e["decisions"]:
+            print(
+                f"{task:34s} {row['routing_accuracy']:7.2f}  {e['translation_cm_median']:11.1f}  "
+                f"{e['rotation_deg_median']:12.1f}  {e['within_tolerance']:.2f} of {e['decisions']} decisions"
+            )
+    print(json.dumps(dict(out=str(out / "diagnosis.json"))))
+
+
 def report(runs: Annotated[list[Path], tyro.conf.Positional], out: Path | None = None) -> None:
     """Markdown report (paper-style table, average rank, the paper's figures beside ours) and a bar plot from the
     results.json of each run folder in RUNS, into OUT (default: the first run folder)."""
@@ -432,6 +473,7 @@ COMMANDS = dict(
     train=train,
     validate=validate,
     eval=evaluate,
+    diagnose=diagnose,
     report=report,
 )
 

@@ -135,5 +135,10 @@ class ManiLongShotPolicy(Policy):
             collision=bool(self.demo["collision"][k]),
             demo_step=k,
         )
-        self.gripper_open, self.last_collision = action.gripper_open, action.collision
+        self.follow(action)
         return action
+
+    def follow(self, action: Action) -> None:
+        """Takes ``action`` as what was executed at this decision: its gripper command and collision flag are the
+        next decision's input features (an oracle-driven diagnosis executes other actions than this policy's)."""
+        self.gripper_open, self.last_collision = action.gripper_open, action.collision

@@ -1,0 +1,181 @@
+"""Where a learned policy's perception loses: the privileged oracle drives each episode and the learned policy
+acts beside it on the same observations (its actions are never executed), so every decision of a successful
+trajectory shows what the learned policy would have done there.
+
+Per decision: the demo step the learned policy imitates (ManiLong-Shot routes to it; IMOP takes the steps in
+order) against the oracle's, and its pose against the oracle's (translation in cm, rotation in degrees; while the
+gripper is open a pose and its half turn about the approach axis count as one, as the executor offers both).
+After each decision the learned policy is told what was executed (``ManiLongShotPolicy.follow``), so its gripper
+and collision inputs are the real ones. Per task: the routing accuracy, the pose errors (median, and the share
+within ``TOLERANCE``), both over all decisions, over the correctly routed ones (matching alone) and per phase.
+Writes ``out/episodes.jsonl`` (the oracle's episodes, each with its decisions; a rerun skips finished episodes),
+``out/diagnosis.json`` and ``out/diagnosis.png`` (the translation errors per task).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from manilong_ms.cache import atomic_write_text
+from manilong_ms.demos import Demo, load_demo
+from manilong_ms.eval.batched import HALF_TURN
+from manilong_ms.eval.rollout import Protocol, finished, run_episode
+from manilong_ms.observation import Observation, Segmentation
+from manilong_ms.policy.base import Action, Policy
+from manilong_ms.policy.manilong import ManiLongShotPolicy
+from manilong_ms.policy.oracle import OraclePolicy
+from manilong_ms.train.data import PHASES
+
+TOLERANCE = (2.0, 10.0)
+"""cm, degrees: a pose this close to the oracle's counts as usable in the summary"""
+
+
+def pose_error(pose: np.ndarray, reference: np.ndarray, symmetric: bool) -> tuple[float, float]:
+    """(cm, degrees) between two (4, 4) TCP poses; ``symmetric``: ``pose``'s half turn about its approach axis
+    is the same pose (an open gripper)."""
+    cm = 100.0 * float(np.linalg.norm(pose[:3, 3] - reference[:3, 3]))
+    candidates = [pose, pose @ HALF_TURN] if symmetric else [pose]
+    cos = [(np.trace(c[:3, :3].T @ reference[:3, :3]) - 1) / 2 for c in candidates]
+    return cm, float(np.degrees(np.arccos(np.clip(max(cos), -1.0, 1.0))))
+
+
+class Shadowed(Policy):
+    """The oracle's actions, with ``shadow``'s action on the same observation recorded beside each."""
+
+    privileged = True
+
+    def __init__(self, shadow: ManiLongShotPolicy):
+        if not isinstance(shadow, ManiLongShotPolicy):
+            raise TypeError(f"diagnose compares a learned policy's perception, not {type(shadow).__name__}")
+        self.oracle, self.shadow = OraclePolicy(), shadow
+        self.name = f"oracle+{shadow.name}"
+
+    @property
+    def perception(self):
+        return self.shadow.perception
+
+    def reset(self, demo: Demo) -> None:
+        self.oracle.reset(demo)
+        self.shadow.reset(demo)
+        self.decisions: list[dict] = []
+        self.gripper_open = True
+
+    def act(self, obs: Observation, seg: Segmentation) -> Action | None:
+        k = self.oracle.decision
+        action = self.oracle.act(obs, seg)
+        if action is None:
+            return None
+        mine = self.shadow.act(obs)
+        row = dict(step=int(self.oracle.table["step"][k]), phase=PHASES[int(self.oracle.table["phase"][k])])
+        if mine is None:  # done before the oracle: nothing to compare but the step
+            row.update(routed_step=None, translation_cm=None, rotation_deg=None, gripper_agrees=False)
+        else:
+            cm, deg = pose_error(mine.pose, action.pose, self.gripper_open)
+            row.update(
+                routed_step=int(self.shadow.demo["step"][mine.demo_step]),
+                translation_cm=round(cm, 3),
+                rotation_deg=round(deg, 3),
+                gripper_agrees=mine.gripper_open == action.gripper_open,
+            )
+        self.decisions.append(row)
+        self.shadow.follow(action)
+        self.gripper_open = action.gripper_open
+        return action
+
+
+def _errors(rows: list[dict]) -> dict:
+    rows = [r for r in rows if r["translation_cm"] is not None]
+    if not rows:
+        return dict(decisions=0)
+    cm = np.array([r["translation_cm"] for r in rows])
+    deg = np.array([r["rotation_deg"] for r in rows])
+    return dict(
+        decisions=len(rows),
+        translation_cm_median=float(np.median(cm)),
+        rotation_deg_median=float(np.median(deg)),
+        within_tolerance=float(np.mean((cm <= TOLERANCE[0]) & (deg <= TOLERANCE[1]))),
+    )
+
+
+def summarize_decisions(decisions: list[dict]) -> dict:
+    """Routing accuracy and pose errors of one task's decisions (see the module docstring)."""
+    routed = [d for d in decisions if d["routed_step"] == d["step"]]
+    return dict(
+        routing_accuracy=len(routed) / len(decisions) if decisions else 0.0,
+        gripper_agreement=float(np.mean([d["gripper_agrees"] for d in decisions])) if decisions else 0.0,
+        all=_errors(decisions),
+        routed_right=_errors(routed),
+        per_phase={p: _errors([d for d in decisions if d["phase"] == p]) for p in PHASES},
+    )
+
+
+def diagnose(
+    policy_name: str,
+    make_policy: Callable[[], ManiLongShotPolicy],
+    demos: dict[str, Path],
+    out: Path,
+    protocol: Protocol,
+    config: dict | None = None,
+) -> dict:
+    """Runs every missing shadowed episode of ``demos`` (task -> its one demonstration) on this process's env,
+    then writes and returns the diagnosis."""
+    from manilong_ms.datasets import env_and_planner
+
+    out.mkdir(parents=True, exist_ok=True)
+    done = finished(out)
+    shadowed = Shadowed(make_policy())
+    loaded = {task: load_demo(path) for task, path in demos.items()}
+    jobs = [
+        (task, s, t)
+        for task, demo in loaded.items()
+        for s in range(protocol.seeds)
+        for t in range(protocol.trials)
+        if (task, demo.reset_options["variation"], s, t) not in done
+    ]
+    with open(out / "episodes.jsonl", "a") as log:
+        for task, s, t in tqdm(jobs, desc=f"diagnose {policy_name}"):
+            env, planner = env_and_planner(task, video=False)
+            result = run_episode(env, planner, shadowed, loaded[task], task, s, t, protocol)
+            log.write(json.dumps(dict(asdict(result), decisions_shadowed=shadowed.decisions)) + "\n")
+            log.flush()
+    rows = [r for r in finished(out).values() if r["task"] in demos]
+    tasks = {}
+    for task in demos:
+        mine = [r for r in rows if r["task"] == task]
+        tasks[task] = dict(
+            episodes=len(mine),
+            oracle_success=float(np.mean([r["success"] for r in mine])) if mine else 0.0,
+            **summarize_decisions([d for r in mine for d in r["decisions_shadowed"]]),
+        )
+    diagnosis = dict(
+        policy=policy_name, config=config or {}, protocol=asdict(protocol), tolerance=TOLERANCE, tasks=tasks
+    )
+    atomic_write_text(out / "diagnosis.json", json.dumps(diagnosis, indent=2))
+    _plot(rows, list(demos), out / "diagnosis.png")
+    return diagnosis
+
+
+def _plot(rows: list[dict], tasks: list[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for task in tasks:
+        cm = [d["translation_cm"] for r in rows if r["task"] == task for d in r["decisions_shadowed"]]
+        if cm:
+            ax.hist(np.clip(cm, 0, 50), bins=50, range=(0, 50), histtype="step", label=task.removeprefix("ManiLong-"))
+    ax.axvline(TOLERANCE[0], color="k", ls="--", lw=0.8)
+    ax.set_xlabel("pose translation from the oracle's (cm, clipped at 50)")
+    ax.set_ylabel("decisions")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,66 @@
+"""The oracle-driven diagnosis of a learned policy's perception: pose errors, the summary, the shadowed episodes."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from manilong_ms.cli import generate
+from manilong_ms.eval.diagnose import diagnose, pose_error, summarize_decisions
+from manilong_ms.eval.rollout import Protocol
+from manilong_ms.geometry import yaw_shift
+from manilong_ms.policy import policy_factory
+
+TASK = "ManiLong-OpenDrawer-v1"
+
+
+def test_pose_errors_count_the_half_turn_of_an_open_gripper_as_the_same_pose():
+    reference = yaw_shift(torch.tensor([0.3], dtype=torch.float64), torch.tensor([[0.1, 0.2]]).double())[0].numpy()
+    moved = reference.copy()
+    moved[:3, 3] += [0.03, 0.0, -0.04]
+    assert pose_error(moved, reference, symmetric=False) == pytest.approx((5.0, 0.0), abs=1e-6)
+    half_turn = reference @ np.diag([-1.0, -1.0, 1.0, 1.0])
+    assert pose_error(half_turn, reference, symmetric=False)[1] == pytest.approx(180.0, abs=1e-4)
+    assert pose_error(half_turn, reference, symmetric=True) == pytest.approx((0.0, 0.0), abs=1e-4)
+    tilted = reference @ yaw_shift(torch.tensor([np.radians(20.0)]).double(), torch.zeros(1, 2).double())[0].numpy()
+    assert pose_error(tilted, reference, symmetric=True)[1] == pytest.approx(20.0, abs=1e-4)
+
+
+def test_the_summary_separates_routing_from_matching():
+    def row(step, routed, cm, deg, phase="pre-contact"):
+        return dict(step=step, routed_step=routed, phase=phase, translation_cm=cm, rotation_deg=deg, gripper_agrees=1)
+
+    decisions = [row(0, 0, 1.0, 5.0), row(1, 1, 3.0, 5.0), row(2, 5, 30.0, 90.0, "post-contact"), row(3, 3, 1.5, 30.0)]
+    decisions.append(dict(row(4, None, None, None), gripper_agrees=False))  # the policy was done early
+    s = summarize_decisions(decisions)
+    assert s["routing_accuracy"] == pytest.approx(3 / 5) and s["gripper_agreement"] == pytest.approx(4 / 5)
+    assert s["all"]["decisions"] == 4 and s["all"]["translation_cm_median"] == pytest.approx(2.25)
+    assert s["all"]["within_tolerance"] == pytest.approx(1 / 4), "2 cm and 10 deg both"
+    assert s["routed_right"]["decisions"] == 3 and s["routed_right"]["translation_cm_median"] == pytest.approx(1.5)
+    assert s["per_phase"]["post-contact"]["rotation_deg_median"] == pytest.approx(90.0)
+    assert s["per_phase"]["grasping"] == {"decisions": 0}
+
+
+@pytest.mark.slow
+def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
+    generate(TASK, num_demos=1, split="oneshot", out=tmp_path / "data")
+    demos = {TASK: tmp_path / "data" / TASK / "oneshot" / "episode_000000.h5"}
+    out = tmp_path / "diag"
+    make = policy_factory("manilong")
+    result = diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2))
+    (row,) = result["tasks"].values()
+    episodes = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert len(episodes) == 2 and row["episodes"] == 2
+    assert row["oracle_success"] == 1.0, "the oracle drives: the learned policy's actions are never executed"
+    for ep in episodes:
+        assert ep["policy"] == "oracle+manilong" and len(ep["decisions_shadowed"]) == ep["decisions"]
+        steps = [d["step"] for d in ep["decisions_shadowed"]]
+        assert steps == sorted(steps) and len(set(steps)) == len(steps), "the oracle takes the demo's steps in order"
+    assert row["all"]["decisions"] == sum(ep["decisions"] for ep in episodes)
+    assert 0.0 <= row["routing_accuracy"] <= 1.0 and row["all"]["translation_cm_median"] > 0.0
+    assert (out / "diagnosis.png").stat().st_size > 0
+    diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2))
+    assert len((out / "episodes.jsonl").read_text().splitlines()) == 2, "a rerun skips finished episodes"
+    with pytest.raises(TypeError, match="ReplayPolicy"):
+        diagnose("replay", policy_factory("replay"), demos, tmp_path / "other", Protocol(seeds=1, trials=1))
