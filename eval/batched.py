@@ -8,7 +8,7 @@ and is tested, without a GPU). Each round: observe every env, let each active ep
 motion in a pool of motion-planner processes, follow the joint paths in lockstep (a shorter path holds its last
 target, an env without a motion holds its last target), then set the grippers that change, likewise. An episode
 ends when its policy is done, on success, on its decision budget, on a planning failure, or on an exception in
-that episode only and its success is read when it ends; ended episodes hold still until the batch is done.
+that episode only; its success is read when it ends, and ended episodes hold still until the batch is done.
 Env ``i`` is reset on its own with its episode's seed, so its layout is the one a single CPU env gets for that
 seed. A round's seconds are shared among the episodes active in it.
 """

@@ -11,8 +11,21 @@ from manilong_ms.eval.diagnose import diagnose, pose_error, summarize_decisions
 from manilong_ms.eval.rollout import Protocol
 from manilong_ms.geometry import yaw_shift
 from manilong_ms.policy import policy_factory
+from manilong_ms.policy.manilong import ManiLongShotPolicy
 
 TASK = "ManiLong-OpenDrawer-v1"
+
+
+class GripperInputs(ManiLongShotPolicy):
+    """ManiLong-Shot, keeping the gripper state it was given at each decision of its last episode."""
+
+    def reset(self, demo):
+        super().reset(demo)
+        self.inputs = []
+
+    def act(self, obs):
+        self.inputs.append(self.gripper_open)
+        return super().act(obs)
 
 
 def test_pose_errors_count_the_half_turn_of_an_open_gripper_as_the_same_pose():
@@ -47,7 +60,12 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
     generate(TASK, num_demos=1, split="oneshot", out=tmp_path / "data")
     demos = {TASK: tmp_path / "data" / TASK / "oneshot" / "episode_000000.h5"}
     out = tmp_path / "diag"
-    make = policy_factory("manilong")
+    made = []
+
+    def make():
+        made.append(GripperInputs())
+        return made[-1]
+
     result = diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2))
     (row,) = result["tasks"].values()
     episodes = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
@@ -58,6 +76,8 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
         steps = [d["step"] for d in ep["decisions_shadowed"]]
         assert steps == sorted(steps) and len(set(steps)) == len(steps), "the oracle takes the demo's steps in order"
     assert row["all"]["decisions"] == sum(ep["decisions"] for ep in episodes)
+    executed = [a["gripper_open"] for a in episodes[-1]["actions"]]
+    assert made[0].inputs == [True, *executed[:-1]], "the policy's gripper input is what was executed, not its own"
     assert 0.0 <= row["routing_accuracy"] <= 1.0 and row["all"]["translation_cm_median"] > 0.0
     assert (out / "diagnosis.png").stat().st_size > 0
     diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2))
