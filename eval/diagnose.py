@@ -2,9 +2,10 @@
 acts beside it on the same observations (its actions are never executed), so every decision of a successful
 trajectory shows what the learned policy would have done there.
 
-Per decision: the demo step the learned policy imitates (ManiLong-Shot routes to it; IMOP takes the steps in
-order) against the oracle's, and its pose against the oracle's (translation in cm, rotation in degrees; while the
-gripper is open a pose and its half turn about the approach axis count as one, as the executor offers both).
+Per decision: the demo frame the learned policy imitates (ManiLong-Shot routes to it; IMOP takes its keyframes in
+order), by its control step in the demo, against the oracle's, and its pose against the oracle's (translation in
+cm, rotation in degrees; while the gripper is open a pose and its half turn about the approach axis count as one,
+as the executor offers both).
 After each decision the learned policy is told what was executed (``ManiLongShotPolicy.follow``), so its gripper
 and collision inputs are the real ones. Per task: the routing accuracy, the pose errors (median, and the share
 within ``TOLERANCE``), both over all decisions, over the correctly routed ones (matching alone) and per phase.
@@ -20,12 +21,13 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.demos import Demo, load_demo
 from manilong_ms.eval.batched import HALF_TURN
-from manilong_ms.eval.rollout import Protocol, finished, run_episode
+from manilong_ms.eval.rollout import Protocol, claim_folder, finished, run_episode
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
@@ -46,14 +48,16 @@ def pose_error(pose: np.ndarray, reference: np.ndarray, symmetric: bool) -> tupl
 
 
 class Shadowed(Policy):
-    """The oracle's actions, with ``shadow``'s action on the same observation recorded beside each."""
+    """The oracle's actions, with ``shadow``'s action on the same observation recorded beside each;
+    ``true_regions``: the shadow matches the oracle's ground-truth region of each demo frame instead of its
+    predicted one (what is left is routing and matching)."""
 
     privileged = True
 
-    def __init__(self, shadow: ManiLongShotPolicy):
+    def __init__(self, shadow: ManiLongShotPolicy, true_regions: bool = False):
         if not isinstance(shadow, ManiLongShotPolicy):
             raise TypeError(f"diagnose compares a learned policy's perception, not {type(shadow).__name__}")
-        self.oracle, self.shadow = OraclePolicy(), shadow
+        self.oracle, self.shadow, self.true_regions = OraclePolicy(), shadow, true_regions
         self.name = f"oracle+{shadow.name}"
 
     @property
@@ -63,8 +67,25 @@ class Shadowed(Policy):
     def reset(self, demo: Demo) -> None:
         self.oracle.reset(demo)
         self.shadow.reset(demo)
+        self.demo_steps = [int(f["step"]) for f in demo.decisions]
+        self.shadow_steps = [int(f["step"]) for f in self.shadow.frames(demo).decisions]
+        """the control step of each decision frame of the demo, and of each frame the shadow imitates"""
+        if self.true_regions:
+            self.shadow.regions = self.region_masks(demo)
         self.decisions: list[dict] = []
         self.gripper_open = True
+
+    def region_masks(self, demo: Demo) -> torch.Tensor:
+        """The oracle's region of each of the shadow's demo frames (``OraclePolicy.region``: the segment nearest
+        to where the frame's interaction happens), as masks over the points the shadow's regions cover."""
+        masks = torch.zeros_like(self.shadow.regions)
+        for j in range(len(masks)):
+            i = self.demo_steps.index(self.shadow_steps[j])
+            frame = demo.decisions[i]
+            name = self.oracle.region(i, set(frame["poses"]))
+            ids = [seg_id for seg_id, (n, _) in demo.id_map.items() if n == name]
+            masks[j] = torch.from_numpy(np.isin(frame["seg"][: masks.shape[1]], ids))
+        return masks
 
     def act(self, obs: Observation, seg: Segmentation) -> Action | None:
         k = self.oracle.decision
@@ -72,13 +93,13 @@ class Shadowed(Policy):
         if action is None:
             return None
         mine = self.shadow.act(obs)
-        row = dict(step=int(self.oracle.table["step"][k]), phase=PHASES[int(self.oracle.table["phase"][k])])
+        row = dict(step=self.demo_steps[k], phase=PHASES[int(self.oracle.table["phase"][k])])
         if mine is None:  # done before the oracle: nothing to compare but the step
             row.update(routed_step=None, translation_cm=None, rotation_deg=None, gripper_agrees=False)
         else:
             cm, deg = pose_error(mine.pose, action.pose, self.gripper_open)
             row.update(
-                routed_step=int(self.shadow.demo["step"][mine.demo_step]),
+                routed_step=self.shadow_steps[mine.demo_step],
                 translation_cm=round(cm, 3),
                 rotation_deg=round(deg, 3),
                 gripper_agrees=mine.gripper_open == action.gripper_open,
@@ -122,14 +143,15 @@ def diagnose(
     out: Path,
     protocol: Protocol,
     config: dict | None = None,
+    true_regions: bool = False,
 ) -> dict:
     """Runs every missing shadowed episode of ``demos`` (task -> its one demonstration) on this process's env,
-    then writes and returns the diagnosis."""
+    then writes and returns the diagnosis (``true_regions``: see ``Shadowed``)."""
     from manilong_ms.datasets import env_and_planner
 
-    out.mkdir(parents=True, exist_ok=True)
+    claim_folder(out, dict(policy=policy_name, config=config or {}, budget=protocol.budget, true_regions=true_regions))
     done = finished(out)
-    shadowed = Shadowed(make_policy())
+    shadowed = Shadowed(make_policy(), true_regions)
     loaded = {task: load_demo(path) for task, path in demos.items()}
     jobs = [
         (task, s, t)
@@ -154,7 +176,12 @@ def diagnose(
             **summarize_decisions([d for r in mine for d in r["decisions_shadowed"]]),
         )
     diagnosis = dict(
-        policy=policy_name, config=config or {}, protocol=asdict(protocol), tolerance=TOLERANCE, tasks=tasks
+        policy=policy_name,
+        config=config or {},
+        protocol=asdict(protocol),
+        true_regions=true_regions,
+        tolerance=TOLERANCE,
+        tasks=tasks,
     )
     atomic_write_text(out / "diagnosis.json", json.dumps(diagnosis, indent=2))
     _plot(rows, list(demos), out / "diagnosis.png")

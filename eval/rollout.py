@@ -134,6 +134,27 @@ def _episode_job(task: str, demo_path: str, seed: int, trial: int, protocol: Pro
     return asdict(result)
 
 
+class RunFolderError(ValueError):
+    """A run folder holds the episodes of another run."""
+
+
+def claim_folder(out: Path, identity: dict) -> None:
+    """Marks ``out`` as the folder of the run ``identity`` (``out/run.json``: policy, configuration, decision
+    budget), so that rerunning it resumes; a folder holding another run's episodes is refused, since they would
+    be skipped and counted as this run's. (A folder from before ``run.json`` is taken as it is.)"""
+    path = out / "run.json"
+    if path.exists():
+        held = json.loads(path.read_text())
+        if held != identity:
+            raise RunFolderError(
+                f"{out} holds the episodes of another run ({json.dumps(held, sort_keys=True)}), not of this one "
+                f"({json.dumps(identity, sort_keys=True)}): give another --out"
+            )
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(identity, indent=2, sort_keys=True))
+
+
 def finished(out: Path) -> dict[tuple[str, int | None, int, int], dict]:
     """Episodes already in ``out/episodes.jsonl``, by (task, variation, seed, trial)."""
     path = out / "episodes.jsonl"
@@ -190,7 +211,7 @@ def evaluate_policy(
     when present) with ``workers`` planner processes; else a pool of ``workers`` single-env processes. Videos are
     rendered in that pool; a batched run renders them afterwards by re-running each task's first success and
     first failure there (on a single physx_cpu env, named by the outcome of that re-run)."""
-    out.mkdir(parents=True, exist_ok=True)
+    claim_folder(out, dict(policy=policy_name, config=config or {}, budget=protocol.budget))
     done = finished(out)
     videos = str(out / "videos")
     jobs = [

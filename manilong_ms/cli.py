@@ -423,11 +423,13 @@ def diagnose(
     budget: int = 0,
     checkpoint: Path | None = None,
     positioning: bool = True,
+    true_regions: bool = False,
 ) -> None:
     """Where POLICY's perception loses: the privileged oracle drives SEEDS x TRIALS evaluation episodes of each
     task (as in ``eval``), POLICY acts beside it on the same observations, and per decision its demo step and pose
-    are compared with the oracle's. Writes OUT/diagnosis.json (routing accuracy, pose errors over all decisions,
-    the correctly routed ones and per phase), OUT/diagnosis.png and OUT/episodes.jsonl; resumable."""
+    are compared with the oracle's. TRUE_REGIONS: POLICY matches the oracle's ground-truth region of each demo
+    frame instead of its predicted one. Writes OUT/diagnosis.json (routing accuracy, pose errors over all
+    decisions, the correctly routed ones and per phase), OUT/diagnosis.png and OUT/episodes.jsonl; resumable."""
     from manilong_ms.datasets import SLICE_ONESHOT
     from manilong_ms.demos import DemoError
     from manilong_ms.eval.diagnose import TOLERANCE
@@ -441,7 +443,7 @@ def diagnose(
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
     make = policy_factory(policy, checkpoint, positioning)
     config = dict(policy=policy, checkpoint=str(checkpoint) if checkpoint else "default", positioning=positioning)
-    result = run(policy, make, demos, out, Protocol(seeds, trials, budget), config)
+    result = run(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions)
     print(f"{'task':34s} routing  cm (median)  deg (median)  within {TOLERANCE[0]:g} cm / {TOLERANCE[1]:g} deg")
     for task, row in result["tasks"].items():
         e = row["all"]
@@ -481,6 +483,8 @@ COMMANDS = dict(
 def main() -> None:
     from manilong_ms.decompose import PhaseError
     from manilong_ms.demos import DemoError
+    from manilong_ms.eval.report import ReportError
+    from manilong_ms.eval.rollout import RunFolderError
     from manilong_ms.labels import LabelError
     from manilong_ms.tasks.registry import UnknownTaskError
     from manilong_ms.train.checkpoint import CheckpointError
@@ -497,6 +501,8 @@ def main() -> None:
         CheckpointError,
         TrainingDataError,
         TrainingError,
+        ReportError,
+        RunFolderError,
     )
     try:
         tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="manilong")

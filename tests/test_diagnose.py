@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from manilong_ms.cli import generate
-from manilong_ms.eval.diagnose import diagnose, pose_error, summarize_decisions
-from manilong_ms.eval.rollout import Protocol
+from manilong_ms.demos import load_demo
+from manilong_ms.eval.diagnose import Shadowed, diagnose, pose_error, summarize_decisions
+from manilong_ms.eval.rollout import Protocol, RunFolderError
 from manilong_ms.geometry import yaw_shift
 from manilong_ms.policy import policy_factory
 from manilong_ms.policy.manilong import ManiLongShotPolicy
@@ -82,5 +83,17 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
     assert (out / "diagnosis.png").stat().st_size > 0
     diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2))
     assert len((out / "episodes.jsonl").read_text().splitlines()) == 2, "a rerun skips finished episodes"
+    with pytest.raises(RunFolderError, match="another run"):
+        diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2), true_regions=True)
+
+    demo = load_demo(demos[TASK])
+    true = Shadowed(GripperInputs(), true_regions=True)
+    true.reset(demo)
+    predicted = made[0].regions
+    assert true.shadow.regions.shape == predicted.shape and not torch.equal(true.shadow.regions, predicted)
+    for k, mask in enumerate(true.shadow.regions):
+        seg = demo.decisions[k]["seg"][: len(mask)][mask.numpy()]
+        names = {demo.id_map[int(i)][0] for i in np.unique(seg)}
+        assert len(seg) > 0 and names == {true.oracle.region(k, set(demo.decisions[k]["poses"]))}
     with pytest.raises(TypeError, match="ReplayPolicy"):
         diagnose("replay", policy_factory("replay"), demos, tmp_path / "other", Protocol(seeds=1, trials=1))

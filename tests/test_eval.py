@@ -9,9 +9,18 @@ from manilong_ms.datasets import env_and_planner
 from manilong_ms.demos import DemoError, load_demo
 from manilong_ms.eval.batched import lockstep
 from manilong_ms.eval.report import ReportError, average_ranks, render
-from manilong_ms.eval.rollout import EpisodeResult, Protocol, evaluate_policy, one_shot_demos, run_episode, summarize
+from manilong_ms.eval.rollout import (
+    EpisodeResult,
+    Protocol,
+    RunFolderError,
+    evaluate_policy,
+    one_shot_demos,
+    run_episode,
+    summarize,
+)
 from manilong_ms.observation import Observation
 from manilong_ms.policy.base import PERCEPTION, Action, Policy
+from manilong_ms.policy.oracle import OraclePolicy
 from manilong_ms.policy.replay import ReplayPolicy
 
 TASK = "ManiLong-OpenDrawer-v1"
@@ -111,6 +120,10 @@ def test_results_schema_and_resume(demo_path, tmp_path):
     assert (tmp_path / "episodes.jsonl").read_text().splitlines() == lines, "finished episodes are not rerun"
     assert again["tasks"] == results["tasks"]
     assert json.loads((tmp_path / "results.json").read_text())["policy"] == "replay"
+    with pytest.raises(RunFolderError, match="another run"):  # its episodes would be counted as the oracle's
+        evaluate_policy("oracle", OraclePolicy, demos, tmp_path, protocol, workers=1, wandb_mode="disabled")
+    with pytest.raises(RunFolderError, match='"budget": 2'):
+        evaluate_policy("replay", ReplayPolicy, demos, tmp_path, Protocol(2, 1, budget=5), wandb_mode="disabled")
 
 
 @pytest.fixture(scope="module")
