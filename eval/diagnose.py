@@ -10,7 +10,7 @@ After each decision the learned policy is told what was executed (``ManiLongShot
 and collision inputs are the real ones. Per task: the routing accuracy, the pose errors (median, and the share
 within ``TOLERANCE``), both over all decisions, over the correctly routed ones (matching alone) and per phase.
 Writes ``out/episodes.jsonl`` (the oracle's episodes, each with its decisions; a rerun skips finished episodes),
-``out/diagnosis.json`` and ``out/diagnosis.png`` (the translation errors per task).
+``out/diagnosis.json``, ``out/diagnosis.md`` (a table) and ``out/diagnosis.png`` (the translation errors per task).
 """
 
 from __future__ import annotations
@@ -184,8 +184,37 @@ def diagnose(
         tasks=tasks,
     )
     atomic_write_text(out / "diagnosis.json", json.dumps(diagnosis, indent=2))
+    atomic_write_text(out / "diagnosis.md", render_diagnosis(diagnosis))
     _plot(rows, list(demos), out / "diagnosis.png")
     return diagnosis
+
+
+def render_diagnosis(diagnosis: dict) -> str:
+    """The diagnosis as a markdown table: a row per task, the medians as cm / deg."""
+
+    def pose(e: dict) -> str:
+        return f"{e['translation_cm_median']:.1f} / {e['rotation_deg_median']:.1f}" if e["decisions"] else "-"
+
+    cm, deg = TOLERANCE
+    regions = "the oracle's ground-truth regions" if diagnosis["true_regions"] else "its predicted regions"
+    lines = [
+        f"# Where {diagnosis['policy']} loses (oracle-driven, {regions})",
+        "",
+        f"Pose errors against the oracle's: median cm / deg; within: the share within {cm:g} cm and {deg:g} deg.",
+        "",
+        f"| task | decisions | routing | pose | within | routed right: pose | {' | '.join(PHASES)} |",
+        "|---|---|---|---|---|---|" + "---|" * len(PHASES),
+    ]
+    for task, row in diagnosis["tasks"].items():
+        e = row["all"]
+        if not e["decisions"]:
+            continue
+        phases = " | ".join(pose(row["per_phase"][p]) for p in PHASES)
+        lines.append(
+            f"| {task} | {e['decisions']} | {row['routing_accuracy']:.2f} | {pose(e)} | {e['within_tolerance']:.2f} | "
+            f"{pose(row['routed_right'])} | {phases} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _plot(rows: list[dict], tasks: list[str], path: Path) -> None:

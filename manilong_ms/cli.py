@@ -429,11 +429,12 @@ def diagnose(
     task (as in ``eval``), POLICY acts beside it on the same observations, and per decision its demo step and pose
     are compared with the oracle's. TRUE_REGIONS: POLICY matches the oracle's ground-truth region of each demo
     frame instead of its predicted one. Writes OUT/diagnosis.json (routing accuracy, pose errors over all
-    decisions, the correctly routed ones and per phase), OUT/diagnosis.png and OUT/episodes.jsonl; resumable."""
+    decisions, the correctly routed ones and per phase), OUT/diagnosis.md (printed), OUT/diagnosis.png and
+    OUT/episodes.jsonl; resumable."""
     from manilong_ms.datasets import SLICE_ONESHOT
     from manilong_ms.demos import DemoError
-    from manilong_ms.eval.diagnose import TOLERANCE
     from manilong_ms.eval.diagnose import diagnose as run
+    from manilong_ms.eval.diagnose import render_diagnosis
     from manilong_ms.eval.rollout import Protocol, one_shot_demos
     from manilong_ms.policy import policy_factory
 
@@ -443,15 +444,7 @@ def diagnose(
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
     make = policy_factory(policy, checkpoint, positioning)
     config = dict(policy=policy, checkpoint=str(checkpoint) if checkpoint else "default", positioning=positioning)
-    result = run(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions)
-    print(f"{'task':34s} routing  cm (median)  deg (median)  within {TOLERANCE[0]:g} cm / {TOLERANCE[1]:g} deg")
-    for task, row in result["tasks"].items():
-        e = row["all"]
-        if e["decisions"]:
-            print(
-                f"{task:34s} {row['routing_accuracy']:7.2f}  {e['translation_cm_median']:11.1f}  "
-                f"{e['rotation_deg_median']:12.1f}  {e['within_tolerance']:.2f} of {e['decisions']} decisions"
-            )
+    print(render_diagnosis(run(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions)))
     print(json.dumps(dict(out=str(out / "diagnosis.json"))))
 
 

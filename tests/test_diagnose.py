@@ -8,7 +8,7 @@ import torch
 
 from manilong_ms.cli import generate
 from manilong_ms.demos import load_demo
-from manilong_ms.eval.diagnose import Shadowed, diagnose, pose_error, summarize_decisions
+from manilong_ms.eval.diagnose import Shadowed, diagnose, pose_error, render_diagnosis, summarize_decisions
 from manilong_ms.eval.rollout import Protocol, RunFolderError
 from manilong_ms.geometry import yaw_shift
 from manilong_ms.policy import policy_factory
@@ -54,6 +54,8 @@ def test_the_summary_separates_routing_from_matching():
     assert s["routed_right"]["decisions"] == 3 and s["routed_right"]["translation_cm_median"] == pytest.approx(1.5)
     assert s["per_phase"]["post-contact"]["rotation_deg_median"] == pytest.approx(90.0)
     assert s["per_phase"]["grasping"] == {"decisions": 0}
+    text = render_diagnosis(dict(policy="manilong", true_regions=False, tasks={"T": s}))
+    assert "| T | 4 | 0.60 | 2.2 / 17.5 | 0.25 | 1.5 / 5.0 | 1.5 / 5.0 | - | 30.0 / 90.0 |" in text
 
 
 @pytest.mark.slow
@@ -81,6 +83,9 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
     assert made[0].inputs == [True, *executed[:-1]], "the policy's gripper input is what was executed, not its own"
     assert 0.0 <= row["routing_accuracy"] <= 1.0 and row["all"]["translation_cm_median"] > 0.0
     assert (out / "diagnosis.png").stat().st_size > 0
+    assert (
+        f"| {TASK} | {row['all']['decisions']} | {row['routing_accuracy']:.2f} |" in (out / "diagnosis.md").read_text()
+    )
     diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2))
     assert len((out / "episodes.jsonl").read_text().splitlines()) == 2, "a rerun skips finished episodes"
     with pytest.raises(RunFolderError, match="another run"):
