@@ -143,6 +143,7 @@ def claim_folder(out: Path, identity: dict) -> None:
     budget), so that rerunning it resumes; a folder holding another run's episodes is refused, since they would
     be skipped and counted as this run's. (A folder from before ``run.json`` is taken as it is.)"""
     path = out / "run.json"
+    identity = json.loads(json.dumps(identity))  # as stored: tuples are lists
     if path.exists():
         held = json.loads(path.read_text())
         if held != identity:
