@@ -225,7 +225,8 @@ def _plot(rows: list[dict], tasks: list[str], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for task in tasks:
-        cm = [d["translation_cm"] for r in rows if r["task"] == task for d in r["decisions_shadowed"]]
+        shadowed = [d for r in rows if r["task"] == task for d in r["decisions_shadowed"]]
+        cm = [d["translation_cm"] for d in shadowed if d["translation_cm"] is not None]  # None: the policy was done
         if cm:
             ax.hist(np.clip(cm, 0, 50), bins=50, range=(0, 50), histtype="step", label=task.removeprefix("ManiLong-"))
     ax.axvline(TOLERANCE[0], color="k", ls="--", lw=0.8)

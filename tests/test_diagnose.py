@@ -8,7 +8,7 @@ import torch
 
 from manilong_ms.cli import generate
 from manilong_ms.demos import load_demo
-from manilong_ms.eval.diagnose import Shadowed, diagnose, pose_error, render_diagnosis, summarize_decisions
+from manilong_ms.eval.diagnose import Shadowed, _plot, diagnose, pose_error, render_diagnosis, summarize_decisions
 from manilong_ms.eval.rollout import Protocol, RunFolderError
 from manilong_ms.geometry import yaw_shift
 from manilong_ms.policy import policy_factory
@@ -41,7 +41,7 @@ def test_pose_errors_count_the_half_turn_of_an_open_gripper_as_the_same_pose():
     assert pose_error(tilted, reference, symmetric=True)[1] == pytest.approx(20.0, abs=1e-4)
 
 
-def test_the_summary_separates_routing_from_matching():
+def test_the_summary_separates_routing_from_matching(tmp_path):
     def row(step, routed, cm, deg, phase="pre-contact"):
         return dict(step=step, routed_step=routed, phase=phase, translation_cm=cm, rotation_deg=deg, gripper_agrees=1)
 
@@ -54,6 +54,8 @@ def test_the_summary_separates_routing_from_matching():
     assert s["routed_right"]["decisions"] == 3 and s["routed_right"]["translation_cm_median"] == pytest.approx(1.5)
     assert s["per_phase"]["post-contact"]["rotation_deg_median"] == pytest.approx(90.0)
     assert s["per_phase"]["grasping"] == {"decisions": 0}
+    _plot([dict(task="T", decisions_shadowed=decisions)], ["T"], tmp_path / "d.png")
+    assert (tmp_path / "d.png").stat().st_size > 0
     text = render_diagnosis(dict(policy="manilong", true_regions=False, tasks={"T": s}))
     assert "| T | 4 | 0.60 | 2.2 / 17.5 | 0.25 | 1.5 / 5.0 | 1.5 / 5.0 | - | 30.0 / 90.0 |" in text
 
