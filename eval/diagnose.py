@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from concurrent.futures import as_completed
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +29,7 @@ from tqdm import tqdm
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.demos import Demo, load_demo
 from manilong_ms.eval.batched import HALF_TURN
-from manilong_ms.eval.rollout import Protocol, claim_folder, finished, run_episode
+from manilong_ms.eval.rollout import _WORKER, Protocol, _episode_job, claim_folder, episode_pool, finished
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
@@ -110,6 +112,17 @@ class Shadowed(Policy):
         return action
 
 
+def _shadowed(make_policy: Callable[[], ManiLongShotPolicy], true_regions: bool) -> Shadowed:
+    return Shadowed(make_policy(), true_regions)
+
+
+def _diagnose_job(task: str, demo_path: str, seed: int, trial: int, protocol: Protocol) -> dict:
+    """One shadowed episode in a worker (``rollout._episode_job`` with the worker's ``Shadowed`` policy): its
+    record, with the shadow's decisions."""
+    row = _episode_job(task, demo_path, seed, trial, protocol, None)
+    return dict(row, decisions_shadowed=_WORKER["policy"].decisions)
+
+
 def _errors(rows: list[dict]) -> dict:
     rows = [r for r in rows if r["translation_cm"] is not None]
     if not rows:
@@ -144,28 +157,35 @@ def diagnose(
     protocol: Protocol,
     config: dict | None = None,
     true_regions: bool = False,
+    workers: int = 1,
 ) -> dict:
-    """Runs every missing shadowed episode of ``demos`` (task -> its one demonstration) on this process's env,
-    then writes and returns the diagnosis (``true_regions``: see ``Shadowed``)."""
-    from manilong_ms.datasets import env_and_planner
-
+    """Runs every missing shadowed episode of ``demos`` (task -> its one demonstration) in a pool of ``workers``
+    single-env processes (0: in this process), then writes and returns the diagnosis (``true_regions``: see
+    ``Shadowed``)."""
+    make_shadowed = partial(_shadowed, make_policy, true_regions)
+    here = make_shadowed()  # a policy that cannot be shadowed is refused here, not in a worker
     claim_folder(out, dict(policy=policy_name, config=config or {}, budget=protocol.budget, true_regions=true_regions))
     done = finished(out)
-    shadowed = Shadowed(make_policy(), true_regions)
-    loaded = {task: load_demo(path) for task, path in demos.items()}
+    variations = {task: load_demo(path).reset_options["variation"] for task, path in demos.items()}
     jobs = [
-        (task, s, t)
-        for task, demo in loaded.items()
+        (task, str(path), s, t, protocol)
+        for task, path in demos.items()
         for s in range(protocol.seeds)
         for t in range(protocol.trials)
-        if (task, demo.reset_options["variation"], s, t) not in done
+        if (task, variations[task], s, t) not in done
     ]
     with open(out / "episodes.jsonl", "a") as log:
-        for task, s, t in tqdm(jobs, desc=f"diagnose {policy_name}"):
-            env, planner = env_and_planner(task, video=False)
-            result = run_episode(env, planner, shadowed, loaded[task], task, s, t, protocol)
-            log.write(json.dumps(dict(asdict(result), decisions_shadowed=shadowed.decisions)) + "\n")
-            log.flush()
+        if workers > 0:
+            with episode_pool(make_shadowed, workers) as pool:
+                futures = [pool.submit(_diagnose_job, *job) for job in jobs]
+                for fut in tqdm(as_completed(futures), total=len(futures), desc=f"diagnose {policy_name}"):
+                    log.write(json.dumps(fut.result()) + "\n")
+                    log.flush()
+        else:
+            _WORKER["policy"] = here  # this process is the worker
+            for job in tqdm(jobs, desc=f"diagnose {policy_name}"):
+                log.write(json.dumps(_diagnose_job(*job)) + "\n")
+                log.flush()
     rows = [r for r in finished(out).values() if r["task"] in demos]
     tasks = {}
     for task in demos:

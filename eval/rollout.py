@@ -89,6 +89,18 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
 _WORKER: dict = {}
 
 
+def episode_pool(make_policy: Callable[[], object], workers: int) -> ProcessPoolExecutor:
+    """``workers`` (at least one) single-env worker processes, each with its own policy from ``make_policy``,
+    for ``_episode_job``s; the processes start on the first job."""
+    threads = max(1, 2 // max(workers, 1))
+    return ProcessPoolExecutor(
+        max_workers=max(workers, 1),
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(make_policy, threads),
+    )
+
+
 def _init_worker(make_policy: Callable[[], object], threads: int) -> None:
     import torch
 
@@ -236,12 +248,7 @@ def evaluate_policy(
                 backend = "cuda" if torch.cuda.is_available() else "cpu"
             _run_batched(policy_name, make_policy, jobs, protocol, num_envs, workers, backend, write)
             jobs = []
-        # the pool's workers start on the first job: a batched run starts them only for its videos
-        threads = max(1, 2 // max(workers, 1))
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(
-            max_workers=max(workers, 1), mp_context=ctx, initializer=_init_worker, initargs=(make_policy, threads)
-        ) as pool:
+        with episode_pool(make_policy, workers) as pool:  # a batched run starts its workers only for its videos
             futures = [pool.submit(_episode_job, *job) for job in jobs]
             for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
                 write(fut.result())

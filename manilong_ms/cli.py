@@ -424,13 +424,14 @@ def diagnose(
     checkpoint: Path | None = None,
     positioning: bool = True,
     true_regions: bool = False,
+    workers: int = 1,
 ) -> None:
     """Where POLICY's perception loses: the privileged oracle drives SEEDS x TRIALS evaluation episodes of each
     task (as in ``eval``), POLICY acts beside it on the same observations, and per decision its demo step and pose
     are compared with the oracle's. TRUE_REGIONS: POLICY matches the oracle's ground-truth region of each demo
     frame instead of its predicted one. Writes OUT/diagnosis.json (routing accuracy, pose errors over all
     decisions, the correctly routed ones and per phase), OUT/diagnosis.md (printed), OUT/diagnosis.png and
-    OUT/episodes.jsonl; resumable."""
+    OUT/episodes.jsonl; resumable. WORKERS single-env processes run the episodes (0: this process)."""
     from manilong_ms.datasets import SLICE_ONESHOT
     from manilong_ms.demos import DemoError
     from manilong_ms.eval.diagnose import diagnose as run
@@ -444,7 +445,8 @@ def diagnose(
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
     make = policy_factory(policy, checkpoint, positioning)
     config = dict(policy=policy, checkpoint=str(checkpoint) if checkpoint else "default", positioning=positioning)
-    print(render_diagnosis(run(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions)))
+    result = run(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions, workers)
+    print(render_diagnosis(result))
     print(json.dumps(dict(out=str(out / "diagnosis.json"))))
 
 

@@ -71,7 +71,7 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
         made.append(GripperInputs())
         return made[-1]
 
-    result = diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2))
+    result = diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2), workers=0)  # here: made is seen
     (row,) = result["tasks"].values()
     episodes = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
     assert len(episodes) == 2 and row["episodes"] == 2
@@ -88,8 +88,10 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
     assert (
         f"| {TASK} | {row['all']['decisions']} | {row['routing_accuracy']:.2f} |" in (out / "diagnosis.md").read_text()
     )
-    diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2))
+    diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2), workers=0)
     assert len((out / "episodes.jsonl").read_text().splitlines()) == 2, "a rerun skips finished episodes"
+    pooled = diagnose("manilong", policy_factory("manilong"), demos, tmp_path / "pool", Protocol(1, 2), workers=2)
+    assert pooled["tasks"] == result["tasks"], "a pool of workers gives the same diagnosis"
     with pytest.raises(RunFolderError, match="another run"):
         diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2), true_regions=True)
 
