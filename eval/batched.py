@@ -100,8 +100,13 @@ class SceneBatch:
         return MotionPlanner.arguments(self.env)
 
     def reset(self, seeds: list[int], options: dict) -> None:
+        # A single env is rebuilt for every episode (reconfigure, 0.2-0.3 s; the same layout): after a plain reset
+        # PhysX keeps contact state from the episodes before, which moved one seed's post-contact poses by up to
+        # 3 mm depending on what the env had run. Sub-scenes of a GPU env cannot be rebuilt one by one.
+        rebuild = dict(reconfigure=True) if self.n == 1 else {}
         for i, seed in enumerate(seeds):  # one at a time: env i draws the layout a single env draws for its seed
-            self.env.reset(seed=seed, options=dict(options, env_idx=torch.tensor([i], device=self.base.device)))
+            env_idx = torch.tensor([i], device=self.base.device)
+            self.env.reset(seed=seed, options=dict(options, **rebuild, env_idx=env_idx))
 
     def observe(self) -> list:
         return self.base.observations()

@@ -4,9 +4,10 @@ import json
 import numpy as np
 import pytest
 
+from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.cli import generate
 from manilong_ms.datasets import env_and_planner
-from manilong_ms.demos import DemoError, load_demo
+from manilong_ms.demos import DemoError, load_demo, make_demo_env
 from manilong_ms.eval.batched import lockstep
 from manilong_ms.eval.report import ReportError, average_ranks, render
 from manilong_ms.eval.rollout import (
@@ -383,3 +384,21 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
         batch.close()
     assert bad.failure.startswith("planner:") and bad.planner_failures == 1 and not bad.success
     assert good.failure == "" and good.decisions == 4, "the other episode of the batch goes on"
+
+
+@pytest.mark.slow
+def test_an_episode_does_not_depend_on_the_episodes_its_env_ran_before(tmp_path):
+    """A plain reset keeps PhysX contact state: CloseJar's seed 0 / trial 1 moved by 3 mm after the grasp when
+    trial 5 ran in between. Every single-env episode starts from a rebuilt scene."""
+    task = "ManiLong-CloseJar-v1"
+    generate(task, num_demos=1, split="oneshot", out=tmp_path)
+    demo = load_demo(tmp_path / task / "oneshot" / "episode_000000.h5")
+    protocol = Protocol(seeds=1, trials=10)
+    fresh = make_demo_env(task)
+    fresh.reset(seed=0)
+    first = run_episode(fresh, MotionPlanner.for_env(fresh), OraclePolicy(), demo, task, 0, 1, protocol)
+    env, planner = env_and_planner(task, video=False)  # it recorded the demonstration
+    run_episode(env, planner, OraclePolicy(), demo, task, 0, 5, protocol)
+    again = run_episode(env, planner, OraclePolicy(), demo, task, 0, 1, protocol)
+    assert first.success and first.decisions == again.decisions
+    assert np.array_equal([a["pose"] for a in first.actions], [a["pose"] for a in again.actions])
