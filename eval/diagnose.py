@@ -75,7 +75,6 @@ class Shadowed(Policy):
         if self.true_regions:
             self.shadow.regions = self.region_masks(demo)
         self.decisions: list[dict] = []
-        self.gripper_open = True
 
     def region_masks(self, demo: Demo) -> torch.Tensor:
         """The oracle's region of each of the shadow's demo frames (``OraclePolicy.region``: the segment nearest
@@ -94,12 +93,13 @@ class Shadowed(Policy):
         action = self.oracle.act(obs, seg)
         if action is None:
             return None
+        gripper_open = self.shadow.gripper_open  # what was executed last (see ``follow``); act sets its own
         mine = self.shadow.act(obs)
         row = dict(step=self.demo_steps[k], phase=PHASES[int(self.oracle.table["phase"][k])])
         if mine is None:  # done before the oracle: nothing to compare but the step
             row.update(routed_step=None, translation_cm=None, rotation_deg=None, gripper_agrees=False)
         else:
-            cm, deg = pose_error(mine.pose, action.pose, self.gripper_open)
+            cm, deg = pose_error(mine.pose, action.pose, gripper_open)
             row.update(
                 routed_step=self.shadow_steps[mine.demo_step],
                 translation_cm=round(cm, 3),
@@ -108,7 +108,6 @@ class Shadowed(Policy):
             )
         self.decisions.append(row)
         self.shadow.follow(action)
-        self.gripper_open = action.gripper_open
         return action
 
 
