@@ -24,11 +24,12 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(VENV)/bin/manilong demo --out demo_out
 
+# a line per test file as it finishes, and the 15 slowest tests at the end (the suite's budget: 15 min on 2 cores)
 test: setup
-	$(PY) -m pytest -n 2 -q tests
+	$(PY) -m pytest -n 2 -q --durations=15 tests
 
 test-fast: setup
-	$(PY) -m pytest -n 2 -q -m "not slow" tests
+	$(PY) -m pytest -n 2 -q --durations=15 -m "not slow" tests
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -276,11 +276,10 @@ def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, epi
     """Runs ``episodes`` ((seed, trial) pairs, at most ``batch.n``) of ``task`` at once, episode k in env k with
     ``policies[k]``; returns their ``EpisodeResult``s. Never raises for what happens inside an episode."""
     from manilong_ms.datasets import episode_seed
-    from manilong_ms.eval.rollout import DEFAULT_BUDGET, EpisodeResult
-    from manilong_ms.tasks.registry import get_task
+    from manilong_ms.eval.rollout import EpisodeResult, decision_budget
 
     n = len(episodes)
-    budget = protocol.budget or DEFAULT_BUDGET[get_task(task).level[:2]]
+    budget = decision_budget(protocol, task)
     seeds = [episode_seed("eval", s * protocol.trials + t) for s, t in episodes]
     seeds += [seeds[-1]] * (batch.n - n)  # spare envs (a short last batch) run the last layout, unrecorded
     variation = demo.reset_options["variation"]
@@ -323,10 +322,12 @@ def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, epi
         qpos, _ = batch.state()
         targets = qpos[:, :7].astype(np.float64)
         lap("reset", range(n))
-        for _ in range(budget):
+        for decision in range(1, budget + 1):  # every live episode makes its decision-th decision
             live = [k for k in range(n) if active[k]]
             if not live:
                 break
+            if hasattr(getattr(batch, "env", None), "decision"):  # a video.FrameRecorder captions with it
+                batch.env.decision = decision
             observations = batch.observe()
             lap("observe", live)
             actions = {}

@@ -6,10 +6,13 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Annotated, Literal
 
 import gymnasium as gym
 import numpy as np
 import torch
+
+from manilong_ms.usage import AtLeast, Task
 
 REFERENCE_TASK = "PickCube-v1"
 
@@ -55,12 +58,16 @@ def _make(task: str, **kwargs) -> gym.Env:
 class SimBench:
     """Control steps per second and seconds per point-cloud capture, ours against PickCube-v1."""
 
-    tasks: list[str] = field(default_factory=list)
+    tasks: Annotated[list[str], Task()] = field(default_factory=list)
     """task ids to measure (default: every registered ManiLong task)"""
-    steps: int = 500
-    captures: int = 5
-    sim_backend: str = "physx_cpu"
+    steps: Annotated[int, AtLeast(1)] = 500
+    """control steps timed per task"""
+    captures: Annotated[int, AtLeast(1)] = 5
+    """point-cloud captures timed per task"""
+    sim_backend: Literal["physx_cpu", "physx_cuda"] = "physx_cpu"
+    """the simulator (physx_cuda needs a GPU)"""
     json: bool = False
+    """print the report as JSON"""
 
     def run(self) -> dict:
         import manilong_ms.tasks as registry
@@ -118,10 +125,14 @@ class GpuBench:
     """Builds every task with NUM_ENVS parallel envs on physx_cuda, resets, steps, captures batched point
     clouds and prints steps per second. Skips cleanly (exit 0) without CUDA."""
 
-    num_envs: int = 64
-    steps: int = 200
-    captures: int = 3
+    num_envs: Annotated[int, AtLeast(1)] = 64
+    """parallel envs (sub-scenes) per task"""
+    steps: Annotated[int, AtLeast(1)] = 200
+    """batched control steps timed per task"""
+    captures: Annotated[int, AtLeast(1)] = 3
+    """batched point-cloud captures timed per task"""
     json: bool = False
+    """print the report as JSON"""
 
     def run(self) -> dict:
         if not torch.cuda.is_available():
@@ -156,10 +167,12 @@ class GenerateBench:
     """Demonstrations per minute per worker for each task, with and without decision-frame point clouds
     (one worker process, scripted solver, files written to a temporary folder)."""
 
-    tasks: list[str] = field(default_factory=list)
+    tasks: Annotated[list[str], Task()] = field(default_factory=list)
     """task ids to measure (default: every registered ManiLong task)"""
-    demos: int = 3
+    demos: Annotated[int, AtLeast(1)] = 3
+    """demonstrations recorded per task and setting"""
     json: bool = False
+    """print the report as JSON"""
 
     def run(self) -> dict:
         import tempfile

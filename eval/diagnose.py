@@ -17,23 +17,30 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from concurrent.futures import as_completed
 from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.demos import Demo, load_demo
 from manilong_ms.eval.batched import HALF_TURN
-from manilong_ms.eval.rollout import _WORKER, Protocol, _episode_job, claim_folder, episode_pool, finished
+from manilong_ms.eval.rollout import (
+    _WORKER,
+    Protocol,
+    _episode_job,
+    check_policy,
+    claim_folder,
+    episode_runner,
+    finished,
+)
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
 from manilong_ms.policy.oracle import OraclePolicy
+from manilong_ms.tasks.registry import short_name
 from manilong_ms.train.data import PHASES
 
 TOLERANCE = (2.0, 10.0)
@@ -162,7 +169,7 @@ def diagnose(
     single-env processes (0: in this process), then writes and returns the diagnosis (``true_regions``: see
     ``Shadowed``)."""
     make_shadowed = partial(_shadowed, make_policy, true_regions)
-    here = make_shadowed()  # a policy that cannot be shadowed is refused here, not in a worker
+    here = check_policy(make_shadowed, list(demos.values()))  # refused here, not in a worker
     claim_folder(out, dict(policy=policy_name, config=config or {}, budget=protocol.budget, true_regions=true_regions))
     done = finished(out)
     variations = {task: load_demo(path).reset_options["variation"] for task, path in demos.items()}
@@ -173,18 +180,10 @@ def diagnose(
         for t in range(protocol.trials)
         if (task, variations[task], s, t) not in done
     ]
-    with open(out / "episodes.jsonl", "a") as log:
-        if workers > 0:
-            with episode_pool(make_shadowed, workers) as pool:
-                futures = [pool.submit(_diagnose_job, *job) for job in jobs]
-                for fut in tqdm(as_completed(futures), total=len(futures), desc=f"diagnose {policy_name}"):
-                    log.write(json.dumps(fut.result()) + "\n")
-                    log.flush()
-        else:
-            _WORKER["policy"] = here  # this process is the worker
-            for job in tqdm(jobs, desc=f"diagnose {policy_name}"):
-                log.write(json.dumps(_diagnose_job(*job)) + "\n")
-                log.flush()
+    with open(out / "episodes.jsonl", "a") as log, episode_runner(make_shadowed, workers, here) as run:
+        for row in run(_diagnose_job, jobs, f"diagnose {policy_name}"):
+            log.write(json.dumps(row) + "\n")
+            log.flush()
     rows = [r for r in finished(out).values() if r["task"] in demos]
     tasks = {}
     for task in demos:
@@ -247,7 +246,7 @@ def _plot(rows: list[dict], tasks: list[str], path: Path) -> None:
         shadowed = [d for r in rows if r["task"] == task for d in r["decisions_shadowed"]]
         cm = [d["translation_cm"] for d in shadowed if d["translation_cm"] is not None]  # None: the policy was done
         if cm:
-            ax.hist(np.clip(cm, 0, 50), bins=50, range=(0, 50), histtype="step", label=task.removeprefix("ManiLong-"))
+            ax.hist(np.clip(cm, 0, 50), bins=50, range=(0, 50), histtype="step", label=short_name(task))
     ax.axvline(TOLERANCE[0], color="k", ls="--", lw=0.8)
     ax.set_xlabel("pose translation from the oracle's (cm, clipped at 50)")
     ax.set_ylabel("decisions")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import torch
 import torch.nn.functional as F
@@ -16,6 +17,7 @@ from manilong_ms.models.matching import MatchingConfig, RegionMatchingNet
 from manilong_ms.models.ptv3 import BACKBONES, PointBatch, PTv3, SparseConv, grid_sample
 from manilong_ms.models.region import RegionConfig, RegionPredictionNet
 from manilong_ms.models.routing import ROBOT_STATE_DIM, RoutingConfig, StateRoutingNet
+from manilong_ms.usage import AtLeast, UsageError
 
 
 def synthetic_scene(n: int, seed: int, device: str | torch.device = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
@@ -107,15 +109,19 @@ class ModelsBench:
     and state routing networks for each backbone size at 2 x POINTS points, on CPU and (when present) CUDA."""
 
     sizes: list[str] = field(default_factory=lambda: list(BACKBONES))
-    points: int = 4096
-    repeats: int = 3
-    threads: int = 0
+    """backbone sizes to measure"""
+    points: Annotated[int, AtLeast(16)] = 4096
+    """points per cloud"""
+    repeats: Annotated[int, AtLeast(1)] = 3
+    """timed calls per network (the median is reported)"""
+    threads: Annotated[int, AtLeast(0)] = 0
     """CPU threads for torch (0: torch's default)"""
     json: bool = False
+    """print the report as JSON"""
 
     def run(self) -> dict:
         if unknown := sorted(set(self.sizes) - set(BACKBONES)):
-            raise ValueError(f"bench models: unknown backbone size(s) {unknown}; known: {sorted(BACKBONES)}")
+            raise UsageError(f"--sizes: unknown backbone size(s) {unknown}; known: {sorted(BACKBONES)}")
         if self.threads:
             torch.set_num_threads(self.threads)
         devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])

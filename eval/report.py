@@ -1,5 +1,6 @@
 """Paper-style report over evaluation runs: a markdown table (success mean +- std over seeds per task, averages,
-average rank), the paper's reported numbers beside ours where the task matches, and a bar plot."""
+average rank), the paper's reported numbers beside ours where the task matches, the interactions completed, and
+plots of both."""
 
 from __future__ import annotations
 
@@ -52,6 +53,31 @@ def summary_of(tasks: dict[str, dict]) -> dict:
     )
 
 
+def protocol_episodes(run: Path, results: dict) -> list[dict]:
+    """The rows of ``run/episodes.jsonl`` that ``results`` (the run's results.json) summarizes: a folder may also
+    hold those of a larger or another variation's run; none without the file."""
+    from manilong_ms.eval.rollout import finished
+
+    p = results["protocol"]
+
+    def counted(r: dict) -> bool:
+        task = results["tasks"].get(r["task"])
+        variations = task and task.get("demos")  # results.json from before per-variation demos names none
+        return (
+            task is not None
+            and (variations is None or str(r.get("variation")) in variations)
+            and r["seed"] < p["seeds"]
+            and r["trial"] < p["trials"]
+        )
+
+    return [r for r in finished(Path(run)).values() if counted(r)]
+
+
+def _column(results: dict) -> str:
+    """Runs with the same policy and configuration are one column."""
+    return json.dumps([results["policy"], results.get("config", {})], sort_keys=True)
+
+
 def merge_runs(results: list[dict]) -> list[dict]:
     """Runs of one policy and configuration (say, its SH and its LH tasks evaluated apart) as one column, its
     summary recomputed over all their tasks; the same task in two of them, or two protocols, is an error."""
@@ -61,7 +87,7 @@ def merge_runs(results: list[dict]) -> list[dict]:
 
     merged: dict[str, dict] = {}
     for r in results:
-        key = json.dumps([r["policy"], r.get("config", {})], sort_keys=True)
+        key = _column(r)
         if key not in merged:
             merged[key] = dict(r, tasks=dict(r["tasks"]))
             continue
@@ -107,45 +133,156 @@ def _label(results: dict) -> str:
     return f"{name} (privileged)" if results.get("privileged") else name
 
 
-def _plots(results: list[dict], tasks: list[str], out: Path) -> None:
-    """``success.png``: per-task bars with the std over seeds; ``interactions.png``: success against the number of
-    interactions a task needs, one line per policy (mean over the tasks of each count)."""
+def protocol_text(protocol: dict, levels: set[str]) -> str:
+    """The protocol in words, with the decision budget of each of ``levels`` (SH, LH-1, ...) the tasks have."""
+    from manilong_ms.eval.rollout import DEFAULT_BUDGET
+
+    every = protocol.get("all_variations", False)
+    if protocol["budget"]:
+        budget = str(protocol["budget"])
+    else:
+        budget = " / ".join(f"{n} ({h})" for h, n in DEFAULT_BUDGET.items() if h in {lv[:2] for lv in levels})
+    demos = "one demonstration per task"
+    if every:
+        demos = "every variation with its own demonstration (on the same layouts)"
+    seeds, trials = protocol["seeds"], protocol["trials"]
+    return (
+        f"{seeds} seed{'s' * (seeds != 1)} × {trials} layout{'s' * (trials != 1)} per task{' and variation' * every}, "
+        f"at most {budget} decisions per episode, {demos}"
+    )
+
+
+def _success_bars(ax, x: np.ndarray, values: list[float | None], width: float, color: str, errors: list[float]) -> None:
+    """Success bars (%) with their value above them. A 0 is an empty outline stub, so it reads as a measured 0 and
+    not as a missing bar; a missing value (the run has no such task) is a "-" and no bar."""
+    stub = 2.0
+    for xi, value, err in zip(x, values, errors, strict=True):
+        if value is None:
+            ax.text(xi, 1, "-", ha="center", va="bottom", fontsize=7)
+            continue
+        if value == 0:
+            ax.bar(xi, stub, width, fill=False, edgecolor=color, linewidth=1.2)
+        else:
+            ax.bar(xi, value, width, color=color, yerr=err or None, capsize=3)
+        ax.text(xi, max(value, stub) + err + 1, f"{value:.1f}".removesuffix(".0"), ha="center", va="bottom", fontsize=7)
+
+
+def _legend(ax, names: list[str]) -> None:
+    """One colour per column, beside the axes, never over the bars."""
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color=f"C{i}", label=n) for i, n in enumerate(names)]
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+
+
+def _pyplot():
+    """pyplot on the file-only backend, imported when a plot is drawn (the tables need no matplotlib)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(max(4, 1.6 * len(tasks)), 3.2))
+    return plt
+
+
+def _success_figure(results: list[dict], tasks: list[str]):
+    """Per-task bars of each column's success (mean over seeds, the std as whiskers), each labelled."""
+    from manilong_ms.tasks.registry import short_name
+
+    plt = _pyplot()
+
+    fig, ax = plt.subplots(figsize=(max(4.5, 1.6 * len(tasks)), 3.4))
     width = 0.8 / len(results)
     for i, r in enumerate(results):
-        means = [100 * (r["tasks"].get(t, {}).get("success_mean") or 0) for t in tasks]
-        stds = [100 * (r["tasks"].get(t, {}).get("success_std") or 0) for t in tasks]
-        ax.bar(np.arange(len(tasks)) + i * width, means, width, yerr=stds, capsize=3, label=_label(r))
+        rows = [r["tasks"].get(t) for t in tasks]
+        means = [None if not row or row["success_mean"] is None else 100 * row["success_mean"] for row in rows]
+        stds = [100 * row["success_std"] if row and row["success_std"] else 0.0 for row in rows]
+        _success_bars(ax, np.arange(len(tasks)) + i * width, means, width, f"C{i}", stds)
     ax.set_xticks(np.arange(len(tasks)) + width * (len(results) - 1) / 2)
-    ax.set_xticklabels([t.replace("ManiLong-", "").replace("-v1", "") for t in tasks], rotation=20, fontsize=8)
+    ax.set_xticklabels([short_name(t) for t in tasks], rotation=20, ha="right", rotation_mode="anchor")
+    ax.tick_params(labelsize=8)
     ax.set_ylabel("success (%)")
-    ax.set_ylim(0, 105)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # beside the bars, never over them
+    ax.set_ylim(0, 112)  # room for the labels above 100
+    ax.set_yticks(range(0, 101, 20))
+    _legend(ax, [_label(r) for r in results])
     fig.tight_layout()
+    return fig
+
+
+def _interactions_figure(results: list[dict], tasks: list[str], episodes: list[list[dict]]):
+    """Where the tasks need at least two numbers of interactions, success against that number, one line per
+    column (mean over the tasks of each number); else a histogram of the interactions each episode completed
+    (``episodes``: each column's rows), or None when no column has rows. Returns the figure and its caption."""
+    from matplotlib.ticker import MaxNLocator
+
+    plt = _pyplot()
+
+    needs = sorted({r["tasks"][t]["num_interactions"] for r in results for t in r["tasks"]})
+    if len(needs) >= 2:
+        fig, ax = plt.subplots(figsize=(5.5, 3.4))
+        for i, r in enumerate(results):
+            by_count: dict[int, list[float]] = {}
+            for t in tasks:
+                row = r["tasks"].get(t)
+                if row and row["success_mean"] is not None:
+                    by_count.setdefault(row["num_interactions"], []).append(100 * row["success_mean"])
+            counts = sorted(by_count)
+            ax.plot(counts, [np.mean(by_count[c]) for c in counts], "o-", color=f"C{i}")
+        ax.set_xticks(needs)
+        ax.set_xlabel("interactions the task needs")
+        ax.set_ylabel("success (%)")
+        ax.set_ylim(-5, 105)
+        _legend(ax, [_label(r) for r in results])
+        fig.tight_layout()
+        caption = (
+            "Success against the number of interactions a task needs (%, mean over the tasks that need as many), "
+            "one line per policy"
+        )
+        return fig, caption
+    drawn = [(i, r, rows) for i, (r, rows) in enumerate(zip(results, episodes, strict=True)) if rows]
+    if not drawn:
+        return None
+    (need,) = needs
+    bins = np.arange(need + 1)
+    fig, ax = plt.subplots(figsize=(max(4.5, 1.5 + 0.22 * len(bins) * len(drawn)), 3.4))
+    width = 0.8 / len(drawn)
+    hists = [np.bincount([min(e["interactions"], need) for e in rows], minlength=need + 1) for _, _, rows in drawn]
+    top = max(int(h.max()) for h in hists)
+    for k, ((i, _, _), hist) in enumerate(zip(drawn, hists, strict=True)):
+        bars = ax.bar(bins + k * width, hist, width, color=f"C{i}")
+        ax.bar_label(bars, labels=[str(n) if n else "" for n in hist], fontsize=7)
+    ax.set_xticks(bins + width * (len(drawn) - 1) / 2)
+    ax.set_xticklabels([str(b) for b in bins])
+    ax.tick_params(labelsize=8)
+    ax.set_xlabel(f"interactions completed (of the {need} the task needs)")
+    ax.set_ylabel("episodes")
+    ax.set_ylim(0, 1.15 * top)
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    _legend(ax, [_label(r) for _, r, _ in drawn])
+    fig.tight_layout()
+    caption = (
+        f"Episodes by the interactions they completed, of the {need} every task here needs (each run's "
+        "episodes.jsonl), one bar per policy"
+    )
+    return fig, caption
+
+
+def _plots(results: list[dict], tasks: list[str], episodes: list[list[dict]], out: Path) -> list[tuple[str, str]]:
+    """Writes ``success.png`` and, where it can be drawn, ``interactions.png`` (``_interactions_figure``) to
+    ``out``; returns the (file name, caption) of each written."""
+    plt = _pyplot()
+    fig = _success_figure(results, tasks)
     fig.savefig(out / "success.png", dpi=120)
     plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    for r in results:
-        by_count: dict[int, list[float]] = {}
-        for t in tasks:
-            row = r["tasks"].get(t)
-            if row and row["success_mean"] is not None:
-                by_count.setdefault(row["num_interactions"], []).append(100 * row["success_mean"])
-        counts = sorted(by_count)
-        ax.plot(counts, [np.mean(by_count[c]) for c in counts], "o-", label=_label(r))
-    ax.set_xlabel("interactions the task needs")
-    ax.set_ylabel("success (%)")
-    ax.set_ylim(-5, 105)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    written = [("success.png", "Success per task (%, mean over seeds, the std as whiskers); an empty outline is 0")]
+    drawn = _interactions_figure(results, tasks, episodes)
+    if drawn is None:
+        (out / "interactions.png").unlink(missing_ok=True)  # an earlier report's plot would read as this run's
+        return written
+    fig, caption = drawn
     fig.savefig(out / "interactions.png", dpi=120)
     plt.close(fig)
+    return [*written, ("interactions.png", caption)]
 
 
 def _variation_table(results: list[dict], tasks: list[str], names: list[str]) -> list[str]:
@@ -174,11 +311,16 @@ def _variation_table(results: list[dict], tasks: list[str], names: list[str]) ->
 
 
 def render(runs: list[Path], out: Path) -> str:
-    """Writes ``out/report.md``, ``out/success.png`` and ``out/interactions.png`` for the given run folders; returns
-    the markdown. Runs of the same policy and configuration are one column (``merge_runs``). Privileged runs (the
-    oracle) are labelled so and left out of the average rank."""
-    results = merge_runs([load_results(r) for r in runs])
+    """Writes ``out/report.md`` and its plots (``_plots``) for the given run folders; returns the markdown. Runs of
+    the same policy and configuration are one column (``merge_runs``). Privileged runs (the oracle) are labelled
+    so and left out of the average rank."""
+    loaded = [(run, load_results(run)) for run in runs]
+    results = merge_runs([r for _, r in loaded])
+    rows: dict[str, list[dict]] = {}
+    for run, r in loaded:
+        rows.setdefault(_column(r), []).extend(protocol_episodes(run, r))
     tasks = sorted({t for r in results for t in r["tasks"]})
+    levels = {r["tasks"][t]["level"] for r in results for t in r["tasks"]}
     names = [_label(r) for r in results]
     ranked = [r for r in results if not r.get("privileged")]
     shared = [t for t in tasks if all(t in r["tasks"] for r in ranked)]  # a rank needs every ranked run's result
@@ -188,7 +330,7 @@ def render(runs: list[Path], out: Path) -> str:
     lines = [
         "# One-shot evaluation",
         "",
-        f"Protocol: {results[0]['protocol']}; simulator: {'; '.join(simulators)}"
+        f"Protocol: {protocol_text(results[0]['protocol'], levels)}; simulator: {'; '.join(simulators)}"
         f"{' (runs on different simulators differ by their physics too)' if len(simulators) > 1 else ''}"
         ". Success in %, mean ± std over "
         "seeds. The paper's column is ManiLong-Shot on RLBench (CoppeliaSim), a different simulator and robot. "
@@ -203,7 +345,7 @@ def render(runs: list[Path], out: Path) -> str:
         cells = [_cell(r["tasks"].get(task)) for r in results]
         paper = f"{PAPER[task]:.1f}" if task in PAPER else "-"
         lines.append(f"| {task} | {level} | " + " | ".join(cells) + f" | {paper} |")
-    for key in ("sh_mean", "lh_mean"):
+    for key in (k for k, h in (("sh_mean", "SH"), ("lh_mean", "LH")) if h in {lv[:2] for lv in levels}):
         vals = [r["summary"][key] for r in results]
         cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
         lines.append(f"| **{key.replace('_', ' ')}** | | " + " | ".join(cells) + f" | {PAPER_MEANS[key]:.1f} |")
@@ -215,8 +357,11 @@ def render(runs: list[Path], out: Path) -> str:
     lines.append(f"| **{rank_label}** | | " + " | ".join(rank_cells) + " | |")
     lines += [
         "",
-        "Interactions completed per episode (mean; a pick-and-place is 3) of those the task needs, and episodes "
-        "ended by a planning failure:",
+        "Interactions completed per episode (mean over the episodes). A physical interaction is one stage of "
+        "handling an object: pre-contact, grasp or post-contact, so a pick-and-place is 3 and an object still held "
+        "at the end counts 2. **needs**: the interactions the task needs (more completed count as that many). "
+        "In each cell, **(k/n)**: k of the run's n episodes of the task ended by a planning "
+        "failure (the motion planner found no path to the policy's pose).",
         "",
         "| task | needs | " + " | ".join(names) + " |",
         "|---|---|" + "---|" * len(names),
@@ -237,8 +382,9 @@ def render(runs: list[Path], out: Path) -> str:
         + ", ".join(f"{n} {r['summary']['episodes']}" for n, r in zip(names, results, strict=True)),
     ]
     out.mkdir(parents=True, exist_ok=True)
-    _plots(results, tasks, out)
-    lines += ["", "![success per task](success.png)", "", "![success against interactions](interactions.png)", ""]
+    for name, caption in _plots(results, tasks, [rows[_column(r)] for r in results], out):
+        lines += ["", f"{caption}:", "", f"![{name.removesuffix('.png')}]({name})"]
+    lines.append("")
     text = "\n".join(lines)
     atomic_write_text(out / "report.md", text)
     return text

@@ -19,18 +19,21 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
 
-import gymnasium as gym
-import imageio
 import numpy as np
 from tqdm import tqdm
 
 import manilong_ms
 from manilong_ms.cache import atomic_write_text
+from manilong_ms.policy import POLICIES
+from manilong_ms.usage import AtLeast, Exists, Task
+from manilong_ms.video import FrameRecorder, outcome_text
 
 DEFAULT_BUDGET = {"SH": 25, "LH": 50}
 TIMING = ("reset", "observe", "policy", "planning", "execution")
@@ -49,6 +52,13 @@ class Protocol:
     those show no success (or no failure) and the task has one, its first is re-run with a video afterwards"""
     all_variations: bool = False
     """every variation of each task, one demonstration each (else the one demonstration's variation only)"""
+
+
+def decision_budget(protocol: Protocol, task: str) -> int:
+    """The most decisions an episode of ``task`` may take under ``protocol``."""
+    from manilong_ms.tasks.registry import get_task
+
+    return protocol.budget or DEFAULT_BUDGET[get_task(task).level[:2]]
 
 
 @dataclass
@@ -89,16 +99,34 @@ def run_episode(env, planner, policy, demo, task: str, seed: int, trial: int, pr
 _WORKER: dict = {}
 
 
-def episode_pool(make_policy: Callable[[], object], workers: int) -> ProcessPoolExecutor:
-    """``workers`` (at least one) single-env worker processes, each with its own policy from ``make_policy``,
-    for ``_episode_job``s; the processes start on the first job."""
-    threads = max(1, 2 // max(workers, 1))
-    return ProcessPoolExecutor(
-        max_workers=max(workers, 1),
+@contextmanager
+def episode_runner(make_policy: Callable[[], object], workers: int, policy=None) -> Iterator[Callable]:
+    """``run(fn, jobs, desc=None)``, which yields ``fn(*job)`` of each job as it finishes (with a progress bar
+    named ``desc``): in ``workers`` single-env worker processes, each with its own policy from ``make_policy``
+    (they start on the first job), or, for 0, one after another in this process (with ``policy`` if given)."""
+    if workers == 0:
+        _WORKER["policy"] = policy or make_policy()
+
+        def run(fn, jobs, desc=None):
+            for job in tqdm(jobs, desc=desc, disable=desc is None):
+                yield fn(*job)
+
+        yield run
+        return
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
         mp_context=mp.get_context("spawn"),
         initializer=_init_worker,
-        initargs=(make_policy, threads),
+        initargs=(make_policy, max(1, 2 // workers)),
     )
+
+    def run(fn, jobs, desc=None):
+        futures = [pool.submit(fn, *job) for job in jobs]
+        for fut in tqdm(as_completed(futures), total=len(futures), desc=desc, disable=desc is None):
+            yield fut.result()
+
+    with pool:
+        yield run
 
 
 def _init_worker(make_policy: Callable[[], object], threads: int) -> None:
@@ -110,21 +138,6 @@ def _init_worker(make_policy: Callable[[], object], threads: int) -> None:
     _WORKER["policy"] = make_policy()
 
 
-class _Frames(gym.Wrapper):
-    """Keeps every ``every``-th rendered frame of the steps taken through it."""
-
-    def __init__(self, env: gym.Env, every: int = 4):
-        super().__init__(env)
-        self.every, self.count, self.frames = every, 0, []
-
-    def step(self, action):
-        out = self.env.step(action)
-        self.count += 1
-        if self.count % self.every == 0:
-            self.frames.append(self.env.render()[0].cpu().numpy())
-        return out
-
-
 def _episode_job(task: str, demo_path: str, seed: int, trial: int, protocol: Protocol, video_dir: str | None) -> dict:
     """One episode in a worker; ``video_dir``: where its mp4 goes (None: no video)."""
     from manilong_ms.datasets import env_and_planner
@@ -133,16 +146,20 @@ def _episode_job(task: str, demo_path: str, seed: int, trial: int, protocol: Pro
     video = video_dir is not None
     env, planner = env_and_planner(task, video=video)
     if video:
-        env = _Frames(env)
+        env = FrameRecorder(env)
     key = ("demo", demo_path)
     if key not in _WORKER:
         _WORKER[key] = load_demo(Path(demo_path))
     result = run_episode(env, planner, _WORKER["policy"], _WORKER[key], task, seed, trial, protocol)
-    if video and env.frames:
+    if video:
+        from manilong_ms.tasks.registry import short_name
+
+        env.decision = result.decisions  # not the round in which the policy stopped
+        budget = decision_budget(protocol, task)
+        header = f"{short_name(task)} var {result.variation} | {result.policy} | seed {result.env_seed}"
+        end = outcome_text(result.success, result.decisions, budget, result.failure)
         name = f"{task}_var{result.variation}_seed{seed}_trial{trial}_{'success' if result.success else 'failure'}"
-        path = Path(video_dir) / f"{name}.mp4"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(path, env.frames, fps=20)
+        env.save(Path(video_dir) / f"{name}.mp4", header, end, result.success, budget)
     return asdict(result)
 
 
@@ -166,6 +183,18 @@ def claim_folder(out: Path, identity: dict) -> None:
         return
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(identity, indent=2, sort_keys=True))
+
+
+def check_policy(make_policy: Callable[[], object], demos: list[Path]):
+    """The policy built here and reset on each of ``demos``, so that a bad checkpoint, a demonstration the policy
+    cannot take or an unreachable VLM is refused (by its own error) before a folder is claimed or a worker
+    started."""
+    from manilong_ms.demos import load_demo
+
+    policy = make_policy()
+    for path in demos:
+        policy.reset(load_demo(path))
+    return policy
 
 
 def finished(out: Path) -> dict[tuple[str, int | None, int, int], dict]:
@@ -224,6 +253,7 @@ def evaluate_policy(
     when present) with ``workers`` planner processes; else a pool of ``workers`` single-env processes. Videos are
     rendered in that pool; a batched run renders them afterwards by re-running each task's first success and
     first failure there (on a single physx_cpu env, named by the outcome of that re-run)."""
+    policy = check_policy(make_policy, [path for by_var in demos.values() for path in list(by_var.values())[:1]])
     claim_folder(out, dict(policy=policy_name, config=config or {}, budget=protocol.budget))
     done = finished(out)
     videos = str(out / "videos")
@@ -248,13 +278,11 @@ def evaluate_policy(
                 backend = "cuda" if torch.cuda.is_available() else "cpu"
             _run_batched(policy_name, make_policy, jobs, protocol, num_envs, workers, backend, write)
             jobs = []
-        with episode_pool(make_policy, workers) as pool:  # a batched run starts its workers only for its videos
-            futures = [pool.submit(_episode_job, *job) for job in jobs]
-            for fut in tqdm(as_completed(futures), total=len(futures), desc=f"eval {policy_name}"):
-                write(fut.result())
-            reruns = [pool.submit(_episode_job, *job) for job in _missing_videos(out, demos, protocol)]
-            for fut in as_completed(reruns):
-                fut.result()
+        with episode_runner(make_policy, workers, policy) as run:  # a batched run starts workers only for videos
+            for row in run(_episode_job, jobs, f"eval {policy_name}"):
+                write(row)
+            for _ in run(_episode_job, _missing_videos(out, demos, protocol)):
+                pass
     results = summarize(policy_name, list(finished(out).values()), demos, protocol, config or {})
     atomic_write_text(out / "results.json", json.dumps(results, indent=2))
     if wandb_mode != "disabled":
@@ -318,7 +346,9 @@ def log_to_wandb(results: dict, out: Path, mode: str, project: str = "manilong-m
     """One wandb run per evaluation folder: per-task success, the results table, the episode videos."""
     import wandb
 
-    run = wandb.init(
+    from manilong_ms.tracking import wandb_run
+
+    run = wandb_run(
         project=project,
         mode=mode,
         dir=str(out),
@@ -416,15 +446,22 @@ class EvalBench:
     of NUM_ENVS episodes on physx_cuda (WORKERS planner processes); TASK imitates one demonstration
     (DATA/<task>/oneshot/episode_000000.h5, or one recorded into a temporary folder)."""
 
-    task: str = "ManiLong-StackBlocks-v1"
-    data: Path | None = None
-    policies: tuple[str, ...] = ("manilong", "imop", "replay", "oracle")
-    episodes: int = 2
-    workers: int = 1
-    num_envs: tuple[int, ...] = (16, 64, 256)
-    budget: int = 0
+    task: Annotated[str, Task()] = "ManiLong-StackBlocks-v1"
+    """the task whose one demonstration the policies imitate"""
+    data: Annotated[Path | None, Exists("dir")] = None
+    """dataset folder holding DATA/<task>/oneshot/episode_000000.h5 (default: record one into a temporary folder)"""
+    policies: tuple[Literal[POLICIES], ...] = POLICIES
+    """policies to time"""
+    episodes: Annotated[int, AtLeast(1)] = 2
+    """episodes of the CPU pool per policy"""
+    workers: Annotated[int, AtLeast(0)] = 1
+    """single-env worker processes (0: this process; CUDA batches: motion-planner processes)"""
+    num_envs: Annotated[tuple[int, ...], AtLeast(1)] = (16, 64, 256)
+    """lockstep batch sizes timed on physx_cuda (only with CUDA)"""
+    budget: Annotated[int, AtLeast(0)] = 0
     """decisions per episode (0: the task's)"""
     json: bool = False
+    """print the report as JSON"""
 
     def run(self) -> dict:
         import tempfile

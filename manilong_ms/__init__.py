@@ -14,4 +14,23 @@ if not _log.handlers:
     _log.setLevel(logging.INFO)
     _log.propagate = False
 
+
+class _Once(logging.Filter):
+    """Each message once per process; ManiSkill's "not installed with git" (true of every wheel install) never."""
+
+    def __init__(self):
+        super().__init__()
+        self.seen: set[str] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if "not installed with git" in message or message in self.seen:
+            return False
+        self.seen.add(message)
+        return True
+
+
+MANISKILL_LOGGER = "mani_skill "
+"""the name ManiSkill 3.0.1 gives its logger (trailing space included); getLogger finds it before or after import"""
+logging.getLogger(MANISKILL_LOGGER).addFilter(_Once())
 select_vulkan_driver()

@@ -1,9 +1,12 @@
-"""The ``manilong`` command line: ``tasks``, ``solve``, ``generate``, ``dataset check``, ``demo``, ``bench``."""
+"""The 'manilong' command line: one function per subcommand, its arguments checked before it runs
+('manilong_ms.usage'); a bad argument is one line 'manilong: error: ...' with exit code 2 and nothing written.
+'--debug' (or 'MANILONG_DEBUG=1') shows the traceback instead."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -17,7 +20,11 @@ from tqdm import tqdm
 from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
 from manilong_ms.eval.model_bench import ModelsBench
 from manilong_ms.eval.rollout import EvalBench
+from manilong_ms.policy import POLICIES
 from manilong_ms.train.config import NETWORKS, TrainConfig
+from manilong_ms.usage import AtLeast, Exists, Output, Task, UsageError, checked, one_line_parse_errors
+
+JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
 
 
 def _tasks():
@@ -26,8 +33,22 @@ def _tasks():
     return tasks
 
 
-def tasks(json_out: Annotated[bool, tyro.conf.arg(name="json")] = False) -> None:
-    """List every registered task with its level, number of interactions and variations."""
+def _chosen_tasks(tasks: list[str] | None, suite: str | None) -> list[str]:
+    from manilong_ms.datasets import SLICE_ONESHOT
+
+    chosen = list(tasks or []) + (list(SLICE_ONESHOT) if suite == "slice" else [])
+    if not chosen:
+        raise UsageError("give --tasks ID [ID ...] or --suite slice")
+    return chosen
+
+
+@checked
+def tasks(json_out: JsonFlag = False) -> None:
+    """List every registered task with its level, number of interactions and variations.
+
+    Args:
+        json_out: print the list as JSON.
+    """
     rows = [asdict(cls.info()) for _, cls in sorted(_tasks().TASKS.items())]
     if json_out:
         print(json.dumps(rows, indent=2))
@@ -37,10 +58,21 @@ def tasks(json_out: Annotated[bool, tyro.conf.arg(name="json")] = False) -> None
         print(f"{r['task_id']:34s} {r['level']:6s} {r['num_interactions']:12d} {r['num_variations']:10d}")
 
 
+@checked
 def solve(
-    task: str, episodes: int = 10, seed: int = 0, json_out: Annotated[bool, tyro.conf.arg(name="json")] = False
+    task: Annotated[str, Task()],
+    episodes: Annotated[int, AtLeast(1)] = 10,
+    seed: Annotated[int, AtLeast(0)] = 0,
+    json_out: JsonFlag = False,
 ) -> None:
-    """Run the scripted solver of TASK on seeds SEED..SEED+EPISODES-1 and report its success rate."""
+    """Run a task's scripted solver on consecutive seeds and report its success rate.
+
+    Args:
+        task: task id (see 'manilong tasks').
+        episodes: number of episodes, one per seed.
+        seed: the first seed; the episodes use SEED .. SEED+EPISODES-1.
+        json_out: print the report as JSON (success_rate, seconds_per_episode, failures).
+    """
     from manilong_ms.agents.planner import MotionPlanner
     from manilong_ms.demos import make_demo_env
     from manilong_ms.tasks.solver import run_solver
@@ -59,8 +91,8 @@ def solve(
         episodes=episodes,
         seed=seed,
         successes=n_ok,
-        success_rate=n_ok / max(episodes, 1),
-        seconds_per_episode=sum(r["seconds"] for r in results) / max(episodes, 1),
+        success_rate=n_ok / episodes,
+        seconds_per_episode=sum(r["seconds"] for r in results) / episodes,
         failures=[r for r in results if not r["success"]],
     )
     if json_out:
@@ -72,34 +104,47 @@ def solve(
         )
 
 
+@checked
 def generate(
-    task: str | None = None,
+    task: Annotated[str | None, Task()] = None,
     suite: Literal["slice"] | None = None,
-    num_demos: int | None = None,
+    num_demos: Annotated[int | None, AtLeast(1)] = None,
     split: Literal["train", "oneshot", "variations"] = "train",
-    out: Path = Path("demos"),
-    workers: int = 1,
+    out: Annotated[Path, Output()] = Path("demos"),
+    workers: Annotated[int, AtLeast(1)] = 1,
     point_clouds: bool = True,
     video: bool = False,
 ) -> None:
-    """Record scripted demonstrations into OUT (resumable: finished episodes are skipped) and write
-    OUT/manifest.json. Either one TASK (NUM_DEMOS episodes of SPLIT; by default 10 of train, 1 of oneshot, and
-    one per task variation of variations, where episode k shows variation k) or a whole SUITE: ``slice`` is the
-    vertical slice (100 demos of each short-horizon training task, one demo of each long-horizon task, and the
-    long-horizon evaluation seeds). Episode k always uses the same seed; see manilong_ms.datasets."""
+    """Record scripted demonstrations into a dataset folder, with OUT/manifest.json; resumable (finished episodes
+    are skipped, so rerunning the same command continues an interrupted one). Episode k always uses the same seed.
+
+    Args:
+        task: the task to record (give this or --suite).
+        suite: 'slice': 100 demos of each short-horizon training task, one demo of each long-horizon task and
+            the long-horizon evaluation seeds.
+        num_demos: episodes to record (default: 10 of train, 1 of oneshot, one per variation of variations).
+        split: 'train' (training demos), 'oneshot' (the demonstration evaluations imitate) or 'variations'
+            (episode k shows variation k).
+        out: dataset folder; episodes go to OUT/<task>/<split>/episode_<k>.h5|.json.
+        workers: parallel recording processes.
+        point_clouds: store the fused point cloud of every decision frame (policies and training need them).
+        video: also write an mp4 of each episode.
+    """
     from manilong_ms.datasets import VARIATIONS, Job, Plan, slice_plan
     from manilong_ms.datasets import generate as run
     from manilong_ms.tasks.registry import get_task
 
     if (task is None) == (suite is None):
-        raise SystemExit("manilong generate: give exactly one of --task or --suite")
+        raise UsageError("give exactly one of --task or --suite")
     if suite == "slice":
+        if num_demos is not None:
+            raise UsageError("--num-demos: the slice suite has fixed counts; give --task to choose a count")
         plan = slice_plan()
     else:
         variations = get_task(task).info().num_variations
         count = num_demos if num_demos is not None else {"train": 10, "oneshot": 1, VARIATIONS: variations}[split]
         if split == VARIATIONS and count > variations:
-            raise SystemExit(f"manilong generate: {task} has {variations} variations, not {count}")
+            raise UsageError(f"--num-demos: {task} has {variations} variations, not {count}")
         plan = Plan([Job(task, split, count)])
     manifest = run(plan, out, workers=workers, point_clouds=point_clouds, video=video)
     print(
@@ -114,18 +159,27 @@ def generate(
     )
 
 
+@checked
 def decompose(
-    demo: Annotated[list[Path], tyro.conf.UseAppendAction],
+    demo: Annotated[list[Path], tyro.conf.UseAppendAction, Exists()],
     method: Literal["rules", "vlm"] = "rules",
-    json_out: Annotated[bool, tyro.conf.arg(name="json")] = False,
-    tolerance: int = 2,
-    plot: Path | None = None,
+    json_out: JsonFlag = False,
+    tolerance: Annotated[int, AtLeast(0)] = 2,
+    plot: Annotated[Path | None, Output("file")] = None,
     vlm_fallback: bool = False,
 ) -> None:
     """Split demonstrations into pre-contact / grasping / post-contact phases and score the interaction
-    boundaries against the true gripper events recorded during generation. DEMO: episode .h5 files or folders
-    of them. PLOT: a timeline PNG of the first demo. The VLM is configured by MANILONG_VLM_BASE_URL,
-    MANILONG_VLM_MODEL and OPENAI_API_KEY; with --vlm-fallback a failed VLM answer falls back to the rules."""
+    boundaries against the true gripper events recorded during generation.
+
+    Args:
+        demo: an episode .h5 file or a folder of them (repeat --demo for more).
+        method: 'rules' (gripper state and joint velocity) or 'vlm' (an OpenAI-compatible chat endpoint:
+            MANILONG_VLM_BASE_URL, MANILONG_VLM_MODEL, OPENAI_API_KEY).
+        json_out: print every demo's phases and scores as JSON.
+        tolerance: frames a predicted boundary may be off a true event and still count.
+        plot: write a timeline PNG of the first demo here.
+        vlm_fallback: when the VLM gives no valid answer, fall back to the rules instead of failing.
+    """
     from manilong_ms.decompose import boundary_scores, decompose_rules
     from manilong_ms.demos import DemoError, load_demo
     from manilong_ms.train.data import demo_signals
@@ -134,7 +188,7 @@ def decompose(
 
     files = [f for d in demo for f in (sorted(d.rglob("episode_??????.h5")) if d.is_dir() else [d])]
     if not files:
-        raise DemoError(f"no demonstration files in {', '.join(map(str, demo))}")
+        raise DemoError(f"--demo: no demonstration files in {', '.join(map(str, demo))}")
     records, hits, n_pred, n_true = [], 0, 0, 0
     for f in files:
         d = load_demo(f)
@@ -187,22 +241,33 @@ def decompose(
     )
 
 
+@checked
 def labels(
-    demo: Annotated[list[Path], tyro.conf.UseAppendAction],
-    step: int,
-    radius: float = 0.05,
-    plot: Path | None = None,
-    json_out: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    demo: Annotated[list[Path], tyro.conf.UseAppendAction, Exists("file")],
+    step: Annotated[int, AtLeast(0)],
+    radius: Annotated[float, AtLeast(0.001)] = 0.05,
+    plot: Annotated[Path | None, Output("file")] = None,
+    json_out: JsonFlag = False,
 ) -> None:
-    """Ground-truth invariant region and correspondences of decision frame STEP of two demos of one task
-    (``--demo A --demo B``); PLOT draws both clouds with the region and a sample of correspondences."""
+    """Ground-truth invariant region and correspondences of one decision frame of two demos of one task.
+
+    Args:
+        demo: the two episode .h5 files ('--demo A --demo B').
+        step: the decision frame (0-based; point clouds exist at decision frames only).
+        radius: correspondences are mutual nearest neighbours within this distance (m) in the action-pose frame.
+        plot: write both clouds with the region and a sample of correspondences to this PNG.
+        json_out: print the labels as JSON.
+    """
     from manilong_ms.demos import load_demo
-    from manilong_ms.labels import LabelError, label_pair
+    from manilong_ms.labels import label_pair
     from manilong_ms.visualize import plot_label_pair
 
     if len(demo) != 2:
-        raise LabelError(f"give exactly two demos (--demo A --demo B), got {len(demo)}")
+        raise UsageError(f"--demo: give exactly two demos (--demo A --demo B), got {len(demo)}")
     a, b = load_demo(demo[0]), load_demo(demo[1])
+    frames = min(len(a.decisions), len(b.decisions))
+    if step >= frames:
+        raise UsageError(f"--step: the demos have {frames} decision frames (0..{frames - 1}), not {step}")
     lab = label_pair(a, b, step, radius)
     report = dict(
         step=step,
@@ -225,53 +290,74 @@ def labels(
     print(json.dumps(report) if json_out else "\n".join(f"{k}: {v}" for k, v in report.items()))
 
 
+DEMO_POLICIES = ("manilong", "replay", "oracle")
+
+
+@checked
 def demo(
-    out: Path = Path("demo_out"), task: str = "ManiLong-StackBlocks-v1", trials: int = 3, workers: int = 2
+    out: Annotated[Path, Output()] = Path("demo_out"),
+    task: Annotated[str, Task()] = "ManiLong-StackBlocks-v1",
+    trials: Annotated[int, AtLeast(1)] = 3,
+    workers: Annotated[int, AtLeast(1)] = 2,
 ) -> None:
-    """The main job, offline: one demonstration of an unseen long-horizon task (video and a picture of its first
-    fused point cloud), then ManiLong-Shot (the committed tiny checkpoints), the replay baseline and the privileged
-    oracle (the execution pipeline's ceiling) imitating it on TRIALS new layouts, a report with the success rates,
-    and a video of an evaluation episode of each policy."""
+    """The main job, offline: one demonstration of an unseen long-horizon task (recorded once, reused on rerun),
+    then ManiLong-Shot (the committed tiny checkpoints), the replay baseline and the privileged oracle imitate it
+    on new layouts; a report, videos, and per policy what was expected against what happened.
+
+    Args:
+        out: output folder (the demonstration in OUT/<task>/oneshot, the evaluations and report in OUT/eval).
+        task: the task to imitate.
+        trials: new layouts per policy.
+        workers: evaluation worker processes.
+    """
     from manilong_ms.demos import episode_name, load_demo
+    from manilong_ms.eval.expected import expectation
     from manilong_ms.eval.report import render
     from manilong_ms.visualize import plot_point_cloud
 
     generate(task, num_demos=1, split="oneshot", out=out, video=True)
     split_dir = Path(out) / task / "oneshot"
     h5 = split_dir / f"{episode_name(0)}.h5"
-    d = load_demo(h5)
-    first = d.decisions[0]
-    png = plot_point_cloud(
-        first["xyz"],
-        first["seg"],
-        d.id_map,
-        split_dir / f"{episode_name(0)}_pointcloud.png",
-        title=f"{task} seed {d.seed}: first decision frame ({len(first['xyz'])} points)",
-    )
+    png = split_dir / f"{episode_name(0)}_pointcloud.png"
+    if not png.exists():
+        d = load_demo(h5)
+        first = d.decisions[0]
+        title = f"{task} seed {d.seed}: first decision frame ({len(first['xyz'])} points)"
+        plot_point_cloud(first["xyz"], first["seg"], d.id_map, png, title=title)
     mp4 = split_dir / f"{episode_name(0)}.mp4"
     print(f"demonstration: {h5}\nvideo: {mp4 if mp4.exists() else '(not written)'}\npoint cloud: {png}")
-    runs = []
-    for policy in ("manilong", "replay", "oracle"):
-        runs.append(Path(out) / "eval" / policy)
-        evaluate(policy, runs[-1], Path(out), tasks=[task], seeds=1, trials=trials, workers=workers, videos=1)
+    runs = [Path(out) / "eval" / policy for policy in DEMO_POLICIES]
+    for policy, run in zip(DEMO_POLICIES, runs, strict=True):
+        evaluate(policy, run, Path(out), tasks=[task], seeds=1, trials=trials, workers=workers, videos=1)
     render(runs, Path(out) / "eval")
-    for run in runs:
-        result = json.loads((run / "results.json").read_text())["tasks"][task]
-        print(f"{run.name:9s} success {result['success_mean']:.2f} on {result['episodes']} new layouts")
+    print(f"\nWhat to expect against what happened ({task}, {trials} new layouts):")
+    for policy, run in zip(DEMO_POLICIES, runs, strict=True):
+        row = json.loads((run / "results.json").read_text())["tasks"][task]
+        got = round(row["success_mean"] * row["episodes"])
+        print(f"  {policy:9s} expected {expectation(policy, task)}; got {got}/{row['episodes']}")
     videos = [str(v) for r in runs for v in sorted((r / "videos").glob("*.mp4"))]
     print(f"report: {Path(out) / 'eval' / 'report.md'}\nvideos: {', '.join(videos)}")
 
 
+@checked
 def dataset(
     action: tyro.conf.Positional[Literal["check"]],
-    path: tyro.conf.Positional[Path],
+    path: tyro.conf.Positional[Annotated[Path, Exists("dir")]],
     replay_states: bool = True,
 ) -> None:
-    """Dataset tools. ``check DIR``: validate a dataset folder against its manifest (every episode readable,
-    sizes and checksums, point clouds present, splits disjoint and, with --replay-states, each episode's seed
-    reproducing its recorded initial state); prints every problem and exits 1 if there is any."""
-    from manilong_ms.datasets import check_dataset
+    """Dataset tools. 'check DIR': validate a dataset folder against its manifest (every episode readable, sizes
+    and checksums, point clouds present, splits disjoint, and each episode's seed reproducing its recorded initial
+    state); prints every problem and exits 1 if there is any.
 
+    Args:
+        action: 'check'.
+        path: the dataset folder (made by 'manilong generate').
+        replay_states: also reset each episode's task with its seed and compare the initial state.
+    """
+    from manilong_ms.datasets import check_dataset, missing_manifest
+
+    if problem := missing_manifest(path):
+        raise UsageError(f"PATH: {problem}")
     problems = check_dataset(path, replay_states=replay_states)
     for line in problems:
         print(f"PROBLEM {line}")
@@ -280,6 +366,7 @@ def dataset(
         raise SystemExit(1)
 
 
+@checked
 def bench(
     cmd: Annotated[
         Annotated[SimBench, tyro.conf.subcommand("sim")]
@@ -291,20 +378,34 @@ def bench(
         tyro.conf.arg(name=""),
     ],
 ) -> None:
-    """Benchmarks: ``sim`` (against ManiSkill's PickCube-v1), ``gpu`` (physx_cuda batching), ``generate``,
-    ``models`` (network sizes and speeds, kernels against naive references), ``eval`` (where evaluation time goes)."""
+    """Benchmarks, as ratios to a reference measured in the same run: 'sim' (against ManiSkill's PickCube-v1),
+    'gpu' (physx_cuda batching), 'generate' (demos per minute), 'models' (network sizes and speeds, kernels
+    against naive references), 'eval' (where evaluation time goes)."""
     cmd.run()
 
 
+@checked
 def train(
     network: Annotated[Literal["region", "matcher", "router", "all"], tyro.conf.Positional],
     cfg: Annotated[TrainConfig, tyro.conf.arg(name="")],
 ) -> None:
-    """Train NETWORK (region | matcher | router, or all three in sequence into OUT/<network>) on the SH train
-    split of the dataset DATA; the training tables are built on first use into DATA/training. Resumes from
-    OUT/last.pt. Config overrides like --optim.lr 3e-4; --config tiny|paper sets the backbone size."""
+    """Train a network on the short-horizon train split of a dataset (the training tables are built on first use
+    into DATA/training); rerunning the same command resumes from OUT/last.pt. Config overrides like
+    --optim.lr 3e-4; --config tiny|paper sets the backbone size.
+
+    Args:
+        network: 'region', 'matcher', 'router', or 'all' (the three in sequence into OUT/<network>).
+    """
+    from manilong_ms.datasets import missing_manifest
     from manilong_ms.train.trainer import train as run_training
 
+    if problem := missing_manifest(cfg.data):
+        raise UsageError(f"--data: {problem}")
+    device = cfg.device.split(":")[0]
+    if device not in ("auto", "cpu", "cuda"):
+        raise UsageError(f"--device: {cfg.device!r} is not auto, cpu, cuda or cuda:N")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise UsageError(f"--device {cfg.device}: no CUDA device on this machine (use --device cpu or auto)")
     networks = NETWORKS if network == "all" else (network,)
     for name in networks:
         out = cfg.out / name if network == "all" else cfg.out
@@ -313,23 +414,30 @@ def train(
             print(json.dumps(record))
 
 
+@checked
 def validate(
-    run: Path,
-    data: Path,
-    json_out: Annotated[bool, tyro.conf.arg(name="json")] = False,
-    batch_size: int | None = None,
+    run: Annotated[Path, Exists("dir")],
+    data: Annotated[Path, Exists("dir")],
+    json_out: JsonFlag = False,
+    batch_size: Annotated[int | None, AtLeast(1)] = None,
 ) -> None:
-    """Recompute the validation metrics of the trained network(s) in RUN (a run folder, or a folder of them as
-    written by ``train all``) on the held-out demos of the dataset DATA, next to the metrics recorded there.
-    BATCH_SIZE defaults to the run's (the backbone voxelizes each batch on one grid, so batches of another size
-    can change the last digits)."""
+    """Recompute the validation metrics of trained networks on a dataset's held-out demos, next to the metrics
+    recorded in their run folders.
+
+    Args:
+        run: a run folder, or a folder of them as written by 'train all'.
+        data: the dataset the networks were trained on.
+        json_out: print the metrics as JSON.
+        batch_size: default: the run's (the backbone voxelizes each batch on one grid, so batches of another size
+            can change the last digits).
+    """
     from manilong_ms.train.checkpoint import CheckpointError, load_model
     from manilong_ms.train.data import VALIDATION_EVERY, build_training_data
     from manilong_ms.train.trainer import evaluate, objective_for
 
     runs = [run] if (run / "config.json").exists() else [run / n for n in NETWORKS if (run / n).exists()]
     if not runs:
-        raise CheckpointError(f"{run} is not a run folder (no config.json) and holds none")
+        raise CheckpointError(f"--run: {run} is not a run folder (no config.json) and holds none")
     report = []
     for r in runs:
         network, model, config = load_model(r)
@@ -359,42 +467,57 @@ def validate(
             print(f"{row['network']:8s} {values}  (recorded: {'same' if row['matches_recorded'] else 'differs'})")
 
 
+@checked
 def evaluate(
-    policy: Literal["manilong", "imop", "replay", "oracle"],
-    out: Path,
-    data: Path,
-    tasks: list[str] | None = None,
+    policy: Literal[POLICIES],
+    out: Annotated[Path, Output()],
+    data: Annotated[Path, Exists("dir")],
+    tasks: Annotated[list[str] | None, Task()] = None,
     suite: Literal["slice"] | None = None,
-    seeds: int = 5,
-    trials: int = 25,
-    budget: int = 0,
-    workers: int = 1,
-    checkpoint: Path | None = None,
+    seeds: Annotated[int, AtLeast(1)] = 5,
+    trials: Annotated[int, AtLeast(1)] = 25,
+    budget: Annotated[int, AtLeast(0)] = 0,
+    workers: Annotated[int, AtLeast(0)] = 1,
+    checkpoint: Annotated[Path | None, Exists("dir")] = None,
     positioning: bool = True,
     decompose: Literal["rules", "vlm"] = "rules",
-    videos: int = 1,
+    videos: Annotated[int, AtLeast(0)] = 1,
     all_variations: bool = False,
-    num_envs: int = 0,
+    num_envs: Annotated[int, AtLeast(0)] = 0,
     backend: Literal["auto", "cuda", "cpu"] = "auto",
     wandb_mode: Literal["offline", "online", "disabled"] = "offline",
 ) -> None:
-    """One-shot evaluation of POLICY on TASKS (or the SUITE's long-horizon tasks), each imitating its one
-    demonstration DATA/<task>/oneshot/episode_000000.h5 (with ALL_VARIATIONS: every variation v, imitating
-    DATA/<task>/variations/episode_<v>.h5), SEEDS x TRIALS new layouts, at most BUDGET decisions (0: 25 SH /
-    50 LH). CHECKPOINT: a folder holding region/, matcher/, router/ runs (default: the committed tiny models).
-    Writes OUT/results.json, OUT/episodes.jsonl and VIDEOS mp4s per task to OUT/videos; rerunning skips finished
-    episodes. WORKERS single-env processes run the episodes; with NUM_ENVS > 0 batches of NUM_ENVS episodes run in
-    lockstep instead (BACKEND cuda: one physx_cuda env; cpu: single-env processes; auto: cuda when present), with
-    WORKERS motion-planner processes; their videos come from re-running each task's first success and failure on
-    a single CPU env."""
-    from manilong_ms.datasets import SLICE_ONESHOT
-    from manilong_ms.demos import DemoError
+    """One-shot evaluation: each task imitates its one demonstration DATA/<task>/oneshot/episode_000000.h5 on new
+    layouts. Writes OUT/results.json, OUT/episodes.jsonl, OUT/videos/*.mp4 and a wandb run; rerunning the same
+    command skips finished episodes (an OUT holding another run's episodes is refused).
+
+    Args:
+        policy: 'manilong' (ManiLong-Shot), 'imop' (the IMOP recipe), 'replay' (the demo open loop) or
+            'oracle' (privileged: ground-truth perception, the execution pipeline's ceiling).
+        out: run folder.
+        data: dataset folder holding the one-shot demonstrations.
+        tasks: task ids to evaluate (and/or --suite).
+        suite: 'slice': the four long-horizon tasks of the vertical slice.
+        seeds: evaluation seeds; the success rate's mean and std are over them.
+        trials: new layouts per seed.
+        budget: decisions per episode (0: 25 for short-horizon, 50 for long-horizon tasks).
+        workers: single-env worker processes (0: run the episodes in this process; with --num-envs: motion-planner
+            processes, 0 for none).
+        checkpoint: a folder holding region/, matcher/ and router/ runs (default: the committed tiny models).
+        positioning: use the positioning network for post-contact regions (--no-positioning: the paper's ablation).
+        decompose: how the demo is split into phases: 'rules' or 'vlm' (the paper's VLM ablation).
+        videos: episodes per task written as mp4 (the first trials of seed 0), plus a first success and failure.
+        all_variations: every task variation with its own demonstration (DATA/<task>/variations/).
+        num_envs: run batches of this many episodes in lockstep (0: the worker pool).
+        backend: for --num-envs: 'cuda' (one physx_cuda env), 'cpu' (single-env processes), 'auto'.
+        wandb_mode: wandb logging (offline runs go to OUT/wandb).
+    """
     from manilong_ms.eval.rollout import Protocol, evaluate_policy, one_shot_demos
     from manilong_ms.policy import policy_factory
 
-    chosen = list(tasks or []) + (list(SLICE_ONESHOT) if suite == "slice" else [])
-    if not chosen:
-        raise DemoError("eval: give --tasks or --suite")
+    chosen = _chosen_tasks(tasks, suite)
+    if num_envs > 0 and backend == "cuda" and not torch.cuda.is_available():
+        raise UsageError("--backend cuda: no CUDA device on this machine (use --backend cpu or auto)")
     demos = {task: one_shot_demos(data, task, all_variations) for task in chosen}
     make = policy_factory(policy, checkpoint, positioning, decompose)
     config = dict(
@@ -412,36 +535,46 @@ def evaluate(
     print(json.dumps(dict(out=str(out), summary=results["summary"])))
 
 
+@checked
 def diagnose(
-    out: Path,
-    data: Path,
+    out: Annotated[Path, Output()],
+    data: Annotated[Path, Exists("dir")],
     policy: Literal["manilong", "imop"] = "manilong",
-    tasks: list[str] | None = None,
+    tasks: Annotated[list[str] | None, Task()] = None,
     suite: Literal["slice"] | None = None,
-    seeds: int = 1,
-    trials: int = 10,
-    budget: int = 0,
-    checkpoint: Path | None = None,
+    seeds: Annotated[int, AtLeast(1)] = 1,
+    trials: Annotated[int, AtLeast(1)] = 10,
+    budget: Annotated[int, AtLeast(0)] = 0,
+    checkpoint: Annotated[Path | None, Exists("dir")] = None,
     positioning: bool = True,
     true_regions: bool = False,
-    workers: int = 1,
+    workers: Annotated[int, AtLeast(0)] = 1,
 ) -> None:
-    """Where POLICY's perception loses: the privileged oracle drives SEEDS x TRIALS evaluation episodes of each
-    task (as in ``eval``), POLICY acts beside it on the same observations, and per decision its demo step and pose
-    are compared with the oracle's. TRUE_REGIONS: POLICY matches the oracle's ground-truth region of each demo
-    frame instead of its predicted one. Writes OUT/diagnosis.json (routing accuracy, pose errors over all
-    decisions, the correctly routed ones and per phase), OUT/diagnosis.md (printed), OUT/diagnosis.png and
-    OUT/episodes.jsonl; resumable. WORKERS single-env processes run the episodes (0: this process)."""
-    from manilong_ms.datasets import SLICE_ONESHOT
-    from manilong_ms.demos import DemoError
+    """Where a learned policy's perception loses: the privileged oracle drives each evaluation episode (the layouts
+    of 'eval'), the policy acts beside it on the same observations (never executed), and per decision its demo
+    step and pose are compared with the oracle's. Writes OUT/diagnosis.json, OUT/diagnosis.md (printed),
+    OUT/diagnosis.png and OUT/episodes.jsonl; resumable.
+
+    Args:
+        out: diagnosis folder.
+        data: dataset folder holding the one-shot demonstrations.
+        policy: the learned policy to diagnose.
+        tasks: task ids (and/or --suite).
+        suite: 'slice': the four long-horizon tasks of the vertical slice.
+        seeds: evaluation seeds.
+        trials: layouts per seed.
+        budget: decisions per episode (0: 25 short-horizon, 50 long-horizon).
+        checkpoint: a folder holding region/, matcher/ and router/ runs (default: the committed tiny models).
+        positioning: use the positioning network for post-contact regions.
+        true_regions: the policy matches the oracle's ground-truth region of each demo frame instead of its own.
+        workers: single-env worker processes (0: run in this process).
+    """
     from manilong_ms.eval.diagnose import diagnose as run
     from manilong_ms.eval.diagnose import render_diagnosis
     from manilong_ms.eval.rollout import Protocol, one_shot_demos
     from manilong_ms.policy import policy_factory
 
-    chosen = list(tasks or []) + (list(SLICE_ONESHOT) if suite == "slice" else [])
-    if not chosen:
-        raise DemoError("diagnose: give --tasks or --suite")
+    chosen = _chosen_tasks(tasks, suite)
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
     make = policy_factory(policy, checkpoint, positioning)
     config = dict(policy=policy, checkpoint=str(checkpoint) if checkpoint else "default", positioning=positioning)
@@ -450,9 +583,18 @@ def diagnose(
     print(json.dumps(dict(out=str(out / "diagnosis.json"))))
 
 
-def report(runs: Annotated[list[Path], tyro.conf.Positional], out: Path | None = None) -> None:
-    """Markdown report (paper-style table, average rank, the paper's figures beside ours) and a bar plot from the
-    results.json of each run folder in RUNS, into OUT (default: the first run folder)."""
+@checked
+def report(
+    runs: Annotated[list[Path], tyro.conf.Positional, Exists("dir")],
+    out: Annotated[Path | None, Output()] = None,
+) -> None:
+    """Markdown report (paper-style table, average rank, the paper's figures beside ours) and plots from the
+    results.json of evaluation run folders.
+
+    Args:
+        runs: run folders written by 'manilong eval'; runs of one policy (say its SH and LH tasks) are merged.
+        out: where report.md and the plots go (default: the first run folder).
+    """
     from manilong_ms.eval.report import render
 
     print(render(runs, out or runs[0]))
@@ -475,7 +617,9 @@ COMMANDS = dict(
 )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    """The 'manilong' entry point; '--debug' anywhere (or MANILONG_DEBUG=1) shows tracebacks of refused
+    commands."""
     from manilong_ms.decompose import PhaseError
     from manilong_ms.demos import DemoError
     from manilong_ms.eval.report import ReportError
@@ -487,7 +631,11 @@ def main() -> None:
     from manilong_ms.train.trainer import TrainingError
     from manilong_ms.vlm import VLMError
 
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("MANILONG_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
     errors = (
+        UsageError,
         UnknownTaskError,
         DemoError,
         VLMError,
@@ -500,7 +648,10 @@ def main() -> None:
         RunFolderError,
     )
     try:
-        tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="manilong")
+        with one_line_parse_errors():
+            tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="manilong", args=argv)
     except errors as err:
-        print(f"manilong: error: {err}", file=sys.stderr)
+        if debug:
+            raise
+        print("manilong: error: " + " ".join(str(err).split()), file=sys.stderr)  # one line, whatever it quotes
         raise SystemExit(2) from None

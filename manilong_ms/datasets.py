@@ -277,6 +277,21 @@ def write_manifest(out: Path, plan: Plan, results: dict, point_clouds: bool, sec
 
 
 # ------------------------------------------------------------------------------------------------- check
+def missing_manifest(out: Path) -> str | None:
+    """What is wrong with ``out`` when it has no manifest: an unfinished generation (episodes but no manifest
+    yet) or not a dataset at all; None when the manifest is there."""
+    out = Path(out)
+    if (out / MANIFEST).exists():
+        return None
+    recorded = sum(len(finished_episodes(d)) for d in out.glob("*/*") if d.is_dir())
+    if recorded:
+        return (
+            f"{out} has no {MANIFEST} yet: its generation is unfinished ({recorded} episodes recorded); rerun the "
+            "same manilong generate command to resume it"
+        )
+    return f"{out} has no {MANIFEST}: not a dataset made by manilong generate"
+
+
 def check_dataset(out: Path, replay_states: bool = True) -> list[str]:
     """Validates a dataset folder; returns the problems found (empty when it is sound).
 
@@ -286,8 +301,8 @@ def check_dataset(out: Path, replay_states: bool = True) -> list[str]:
     reproduces the recorded initial env state, so the episode can be replayed."""
     out = Path(out)
     path = out / MANIFEST
-    if not path.exists():
-        return [f"{path}: manifest not found"]
+    if problem := missing_manifest(out):
+        return [problem]
     try:
         manifest = json.loads(path.read_text())
     except json.JSONDecodeError as err:

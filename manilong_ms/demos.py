@@ -33,11 +33,14 @@ import numpy as np
 from mani_skill.utils.wrappers import RecordEpisode
 
 from manilong_ms.agents.planner import MotionPlanner
-from manilong_ms.tasks.registry import get_task
+from manilong_ms.tasks.registry import get_task, short_name
 from manilong_ms.tasks.solver import run_solver
+from manilong_ms.video import FrameRecorder, outcome_text
 
 COMPRESSION = dict(compression="gzip", compression_opts=4)
 EPISODE_FILE = re.compile(r"episode_(\d{6})\.json")
+DEMO_FORMAT = 1
+"""version of the ``traj_0/manilong`` group a demo file holds (its attribute ``format``; files without one are 1)"""
 
 
 class DemoError(RuntimeError):
@@ -149,11 +152,12 @@ def record_episode(
     name = episode_name(index)
     tmp = out_dir / f".tmp_{name}"
     shutil.rmtree(tmp, ignore_errors=True)
+    frames_env = FrameRecorder(env) if video else None
     rec = RecordEpisode(
-        _KeepOpen(env),
+        _KeepOpen(frames_env or env),
         str(tmp),
         trajectory_name=name,
-        save_video=video,
+        save_video=False,
         source_type="motionplanning",
         source_desc=f"manilong-ms scripted solver for {base.task_id}",
         video_fps=20,
@@ -162,6 +166,8 @@ def record_episode(
     frames: list[dict] = []
 
     def on_decision(label: str, collision: bool) -> None:
+        if frames_env is not None:
+            frames_env.decision += 1
         if point_clouds:
             pc = base.capture_point_cloud()
             frames.append(
@@ -194,6 +200,7 @@ def record_episode(
         robot.create_dataset("gripper_command", data=np.asarray(log.commands, dtype=np.float32), **COMPRESSION)
         grp.attrs["events"] = json.dumps(log.events)
         grp.attrs["variation"] = int(base.variation[0])
+        grp.attrs["format"] = DEMO_FORMAT
         dec = grp.create_group("decisions")
         for k, fr in enumerate(frames):
             g = dec.create_group(str(k))
@@ -206,8 +213,9 @@ def record_episode(
         if point_clouds and frames:
             dec.attrs["id_map"] = json.dumps({str(i): list(v) for i, v in frames[0]["id_map"].items()})
     out_dir.mkdir(parents=True, exist_ok=True)
-    for video_file in tmp.glob("*.mp4"):
-        video_file.replace(out_dir / f"{name}.mp4")
+    if frames_env is not None:
+        header = f"{short_name(base.task_id)} var {int(base.variation[0])} | scripted demonstration | seed {seed}"
+        frames_env.save(out_dir / f"{name}.mp4", header, outcome_text(True, len(frames), 0), True)
     (tmp / h5_path.name).replace(out_dir / h5_path.name)
     (tmp / f"{name}.json").replace(out_dir / f"{name}.json")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -248,6 +256,12 @@ def load_demo(h5_path: Path) -> Demo:
         with h5py.File(h5_path, "r") as f:
             traj = f["traj_0"]
             ml = traj["manilong"]
+            version = int(ml.attrs.get("format", 1))
+            if version != DEMO_FORMAT:
+                raise DemoError(
+                    f"demo file {h5_path} has format version {version}; this manilong-ms reads version "
+                    f"{DEMO_FORMAT}: regenerate it with manilong generate"
+                )
             robot = {k: ml["robot"][k][()] for k in ml["robot"]}
             dec = ml["decisions"]
             id_map = {int(k): tuple(v) for k, v in json.loads(dec.attrs.get("id_map", "{}")).items()}

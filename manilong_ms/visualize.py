@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 
 def _true_scale(ax, xyz: np.ndarray) -> None:
@@ -32,6 +33,9 @@ def plot_point_cloud(
     ax.set_zlabel("z (m)")
     ax.view_init(elev=35, azim=-150)
     _true_scale(ax, xyz)
+    for axis, bins in ((ax.xaxis, 4), (ax.yaxis, 4), (ax.zaxis, 3)):  # the flat z axis has room for few labels
+        axis.set_major_locator(MaxNLocator(bins, steps=[1, 2, 5, 10]))
+    ax.tick_params(labelsize=8, pad=2)
     ax.legend(loc="upper left", fontsize=7, markerscale=4)
     ax.set_title(title)
     path = Path(path)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import requests
@@ -67,10 +67,12 @@ class VLMError(RuntimeError):
 class VLMConfig:
     """Where and how to ask. Defaults come from the environment so hosted APIs and local servers both work."""
 
-    base_url: str = os.environ.get(
-        "MANILONG_VLM_BASE_URL", os.environ.get("OPENAI_BASE_URL", "https://api.openai.com/v1")
+    base_url: str = field(
+        default_factory=lambda: os.environ.get(
+            "MANILONG_VLM_BASE_URL", os.environ.get("OPENAI_BASE_URL", "https://api.openai.com/v1")
+        )
     )
-    model: str = os.environ.get("MANILONG_VLM_MODEL", "gpt-4o")
+    model: str = field(default_factory=lambda: os.environ.get("MANILONG_VLM_MODEL", "gpt-4o"))
     api_key_env: str = "OPENAI_API_KEY"
     """name of the environment variable holding the API key (none is sent when it is unset)"""
     timeout: float = 60.0

@@ -93,14 +93,17 @@ class ManiLongEnv(BaseEnv):
         camera_resolution: int = 128,
         point_cloud: PointCloudConfig = PointCloudConfig(),
         reward_mode: str = "sparse",
+        render_backend: str | None = None,
         **kwargs,
     ):
+        # ManiSkill's default asks for sapien_cuda and warns in every process on a machine without CUDA
+        render_backend = render_backend or ("gpu" if torch.cuda.is_available() else "cpu")
         if variation is not None and not 0 <= variation < len(self.variation_names):
             raise ValueError(f"{self.task_id}: variation {variation} out of range 0..{len(self.variation_names) - 1}")
         self.fixed_variation = variation
         self.camera_resolution = camera_resolution
         self.point_cloud_config = point_cloud
-        super().__init__(*args, robot_uids=robot_uids, reward_mode=reward_mode, **kwargs)
+        super().__init__(*args, robot_uids=robot_uids, reward_mode=reward_mode, render_backend=render_backend, **kwargs)
 
     @classmethod
     def info(cls) -> TaskInfo:
@@ -120,9 +123,10 @@ class ManiLongEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        return CameraConfig(
-            "render", sapien_utils.look_at([0.55, 0.55, 0.5], [-0.1, 0.0, 0.05]), 512, 512, 1.0, 0.01, 10
-        )
+        # From the front left, 35 degrees up: the whole arm (its elbow rises to ~0.75 m), the workspace out to
+        # x 0.4, y +-0.45 and the drawer chest on the robot's right, which from this side hides neither.
+        pose = sapien_utils.look_at([1.16, 0.8, 1.24], [-0.05, -0.05, 0.2])
+        return CameraConfig("render", pose, 512, 512, np.deg2rad(45), 0.01, 10)
 
     def _load_agent(self, options: dict):
         super()._load_agent(options, ROBOT_BASE)

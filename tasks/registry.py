@@ -48,3 +48,8 @@ def get_task(task_id: str) -> type:
 def get_solver(task_id: str) -> Callable:
     get_task(task_id)
     return SOLVERS[task_id]
+
+
+def short_name(task_id: str) -> str:
+    """``ManiLong-StackBlocks-v1`` -> ``StackBlocks`` (plots, captions)."""
+    return task_id.removeprefix("ManiLong-").rsplit("-v", 1)[0]

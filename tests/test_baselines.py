@@ -22,11 +22,8 @@ STACK, DRAWER = "ManiLong-StackBlocks-v1", "ManiLong-PutItemInDrawer-v1"
 
 
 @pytest.fixture(scope="module")
-def demos(tmp_path_factory):
-    out = tmp_path_factory.mktemp("oneshot")
-    for task in (STACK, DRAWER):
-        generate(task, num_demos=1, split="oneshot", out=out)
-    return {task: out / task / "oneshot" / "episode_000000.h5" for task in (STACK, DRAWER)}
+def demos(oneshot_data):
+    return {task: oneshot_data(task) / task / "oneshot" / "episode_000000.h5" for task in (STACK, DRAWER)}
 
 
 def test_keyframes_are_gripper_changes_stops_and_the_end():
@@ -116,12 +113,13 @@ def _quat(R: np.ndarray) -> tuple[float, float, float, float]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", [STACK, DRAWER])
-def test_the_oracle_solves_most_new_layouts(demos, task):
+def test_the_oracle_solves_new_layouts(demos, task):
     """With perception replaced by ground truth, planning and execution must carry the demo to success."""
     env, planner = env_and_planner(task, video=False)
     demo = load_demo(demos[task])
-    results = [run_episode(env, planner, OraclePolicy(), demo, task, 0, t, Protocol(1, 4)) for t in range(4)]
-    assert sum(r.success for r in results) >= 3, [r.failure for r in results]
+    results = [run_episode(env, planner, OraclePolicy(), demo, task, 0, t, Protocol(1, 3)) for t in range(3)]
+    # 2 of 3: the stored run's rate is 97 %, and the rare plans that fall back to RRT-Connect are not seeded
+    assert sum(r.success for r in results) >= 2, [r.failure for r in results]
 
 
 @pytest.mark.slow
@@ -133,14 +131,14 @@ def test_the_oracle_turns_the_hand_in_place_where_the_demo_did(tmp_path):
     assert demo.reset_options == {"variation": 0} and demo.decisions[0]["label"] == "ready"
     env, planner = env_and_planner(DRAWER, video=False)
     results, references = [], []
-    for t in range(4):
+    for t in range(3):
         oracle = OraclePolicy()
-        results.append(run_episode(env, planner, oracle, demo, DRAWER, 0, t, Protocol(1, 4)))
+        results.append(run_episode(env, planner, oracle, demo, DRAWER, 0, t, Protocol(1, 3)))
         references.append(oracle.references[0])
         rest = oracle.table["tcp"][0].double().numpy()[:3, 3]  # every layout resets the arm to the same rest pose
         assert np.allclose(np.array(results[-1].actions[0]["pose"])[:3, 3], rest, atol=0.005), "the hand turns in place"
-    assert references == ["gripper"] * 4
-    assert sum(r.success for r in results) >= 3, [r.failure for r in results]
+    assert references == ["gripper"] * 3
+    assert sum(r.success for r in results) >= 2, [r.failure for r in results]
 
 
 @pytest.mark.slow

@@ -4,6 +4,7 @@ import torch
 from manilong_ms.eval.bench import GpuBench, SimBench
 
 
+@pytest.mark.slow
 def test_sim_bench_reports_ratios_to_pickcube_measured_in_the_same_run():
     report = SimBench(tasks=["ManiLong-StackBlocks-v1"], steps=5, captures=1).run()
     ref = report["reference"]
@@ -19,6 +20,7 @@ def test_gpu_check_skips_cleanly_without_cuda(capsys):
     assert "skipped" in report and "CUDA" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_generate_bench_reports_demos_per_minute_with_and_without_point_clouds():
     from manilong_ms.eval.bench import GenerateBench
 

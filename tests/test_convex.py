@@ -1,3 +1,4 @@
+import pytest
 import trimesh
 
 from manilong_ms.assets import convex
@@ -13,6 +14,7 @@ def _u_shape():
     return trimesh.util.concatenate(parts)
 
 
+@pytest.mark.slow
 def test_decomposition_splits_a_concave_mesh_and_is_cached_by_parameters():
     calls = []
 

@@ -51,6 +51,7 @@ def dataset(tmp_path_factory):
     return out, plan, manifest
 
 
+@pytest.mark.slow
 def test_manifest_records_seeds_sizes_checksums_and_splits(dataset):
     out, _, manifest = dataset
     info = manifest["tasks"][TASK]
@@ -63,6 +64,7 @@ def test_manifest_records_seeds_sizes_checksums_and_splits(dataset):
     assert check_dataset(out) == []
 
 
+@pytest.mark.slow
 def test_episode_k_of_the_variations_split_shows_variation_k(dataset):
     out, _, manifest = dataset
     episodes = manifest["tasks"][TASK]["splits"][VARIATIONS]["episodes"]
@@ -74,6 +76,7 @@ def test_episode_k_of_the_variations_split_shows_variation_k(dataset):
     assert set(load_demo(out / oneshot["files"]["h5"]["path"]).reset_options) == {"variation"}
 
 
+@pytest.mark.slow
 def test_rerun_skips_episodes_and_keeps_the_manifest(dataset):
     out, plan, manifest = dataset
     h5 = out / manifest["tasks"][TASK]["splits"]["train"]["episodes"][0]["files"]["h5"]["path"]
@@ -83,6 +86,7 @@ def test_rerun_skips_episodes_and_keeps_the_manifest(dataset):
     assert again["tasks"] == manifest["tasks"] and again["created"] == manifest["created"]
 
 
+@pytest.mark.slow
 def test_check_catches_a_truncated_file_and_a_checksum_mismatch(dataset, tmp_path):
     import shutil
 
@@ -101,6 +105,7 @@ def test_check_catches_a_truncated_file_and_a_checksum_mismatch(dataset, tmp_pat
     assert any("checksum" in p and flipped.name in p for p in problems)
 
 
+@pytest.mark.slow
 def test_check_catches_a_missing_episode_and_an_overlapping_split(dataset, tmp_path):
     import shutil
 
@@ -117,6 +122,7 @@ def test_check_catches_a_missing_episode_and_an_overlapping_split(dataset, tmp_p
     assert any("both the train and the eval split" in p for p in problems)
 
 
+@pytest.mark.slow
 def test_check_detects_an_episode_whose_seed_does_not_reproduce_its_start(dataset, tmp_path):
     import shutil
 
@@ -131,6 +137,7 @@ def test_check_detects_an_episode_whose_seed_does_not_reproduce_its_start(datase
     assert any("does not give the recorded initial state" in p for p in problems)
 
 
+@pytest.mark.slow
 def test_rules_decompose_real_open_drawer_demos_into_one_cycle(dataset):
     from manilong_ms.decompose import boundary_scores, decompose_rules
     from manilong_ms.demos import load_demo

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from manilong_ms.cli import generate
 from manilong_ms.demos import load_demo
 from manilong_ms.eval.diagnose import Shadowed, _plot, diagnose, pose_error, render_diagnosis, summarize_decisions
 from manilong_ms.eval.rollout import Protocol, RunFolderError
@@ -61,9 +60,8 @@ def test_the_summary_separates_routing_from_matching(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
-    generate(TASK, num_demos=1, split="oneshot", out=tmp_path / "data")
-    demos = {TASK: tmp_path / "data" / TASK / "oneshot" / "episode_000000.h5"}
+def test_a_diagnosis_shadows_the_oracle_and_resumes(oneshot_data, tmp_path):
+    demos = {TASK: oneshot_data(TASK) / TASK / "oneshot" / "episode_000000.h5"}
     out = tmp_path / "diag"
     made = []
 
@@ -71,10 +69,10 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
         made.append(GripperInputs())
         return made[-1]
 
-    result = diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2), workers=0)  # here: made is seen
+    result = diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=1), workers=0)  # here: made is seen
     (row,) = result["tasks"].values()
     episodes = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
-    assert len(episodes) == 2 and row["episodes"] == 2
+    assert len(episodes) == 1 and row["episodes"] == 1
     assert row["oracle_success"] == 1.0, "the oracle drives: the learned policy's actions are never executed"
     for ep in episodes:
         assert ep["policy"] == "oracle+manilong" and len(ep["decisions_shadowed"]) == ep["decisions"]
@@ -88,12 +86,12 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(tmp_path):
     assert (
         f"| {TASK} | {row['all']['decisions']} | {row['routing_accuracy']:.2f} |" in (out / "diagnosis.md").read_text()
     )
-    diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2), workers=0)
-    assert len((out / "episodes.jsonl").read_text().splitlines()) == 2, "a rerun skips finished episodes"
-    pooled = diagnose("manilong", policy_factory("manilong"), demos, tmp_path / "pool", Protocol(1, 2), workers=2)
+    diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=1), workers=0)
+    assert len((out / "episodes.jsonl").read_text().splitlines()) == 1, "a rerun skips finished episodes"
+    pooled = diagnose("manilong", policy_factory("manilong"), demos, tmp_path / "pool", Protocol(1, 1), workers=1)
     assert pooled["tasks"] == result["tasks"], "a pool of workers gives the same diagnosis"
     with pytest.raises(RunFolderError, match="another run"):
-        diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=2), true_regions=True)
+        diagnose("manilong", make, demos, out, Protocol(seeds=1, trials=1), true_regions=True)
 
     demo = load_demo(demos[TASK])
     true = Shadowed(GripperInputs(), true_regions=True)

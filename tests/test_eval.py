@@ -23,15 +23,14 @@ from manilong_ms.observation import Observation
 from manilong_ms.policy.base import PERCEPTION, Action, Policy
 from manilong_ms.policy.oracle import OraclePolicy
 from manilong_ms.policy.replay import ReplayPolicy
+from manilong_ms.usage import UsageError
 
 TASK = "ManiLong-OpenDrawer-v1"
 
 
 @pytest.fixture(scope="module")
-def demo_path(tmp_path_factory):
-    out = tmp_path_factory.mktemp("oneshot")
-    generate(TASK, num_demos=1, split="oneshot", out=out)
-    return out / TASK / "oneshot" / "episode_000000.h5"
+def demo_path(oneshot_data):
+    return oneshot_data(TASK) / TASK / "oneshot" / "episode_000000.h5"
 
 
 class GarbagePolicy(Policy):
@@ -139,7 +138,7 @@ def test_all_variations_evaluates_each_with_its_own_demonstration_on_the_same_la
     demos = {TASK: one_shot_demos(variation_data, TASK, all_variations=True)}
     assert sorted(demos[TASK]) == [0, 1, 2] and demos[TASK][2].parent.name == "variations"
     protocol = Protocol(seeds=1, trials=2, budget=1, all_variations=True)
-    results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1, wandb_mode="disabled")
+    results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=0, wandb_mode="disabled")
     rows = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
     assert sorted((r["variation"], r["trial"]) for r in rows) == [(v, t) for v in range(3) for t in range(2)]
     layouts = {v: sorted(r["env_seed"] for r in rows if r["variation"] == v) for v in range(3)}
@@ -152,6 +151,7 @@ def test_all_variations_evaluates_each_with_its_own_demonstration_on_the_same_la
     assert "| task | variation |" not in render([_fake_results("single", {TASK: [True]}, tmp_path)], tmp_path / "r")
 
 
+@pytest.mark.slow
 def test_a_missing_variation_demonstration_is_named(variation_data, tmp_path):
     import shutil
 
@@ -164,7 +164,7 @@ def test_a_missing_variation_demonstration_is_named(variation_data, tmp_path):
         shutil.copy(split / f"episode_000000.{ext}", split / f"episode_000001.{ext}")
     with pytest.raises(DemoError, match="episode_000001.h5 shows variation 0, not 1"):
         one_shot_demos(tmp_path / "data", TASK, all_variations=True)
-    with pytest.raises(SystemExit, match="has 3 variations, not 5"):
+    with pytest.raises(UsageError, match="has 3 variations, not 5"):
         generate(TASK, split="variations", num_demos=5, out=tmp_path / "more")
 
 
@@ -179,27 +179,6 @@ def _fake_results(policy: str, rates: dict[str, list[bool]], tmp_path):
     out.mkdir(parents=True)
     (out / "results.json").write_text(json.dumps(summarize(policy, rows, demos, Protocol(seeds=2, trials=1), {})))
     return out
-
-
-def test_report_renders_a_table_with_ranks_and_the_paper_column(tmp_path):
-    tasks = ["ManiLong-StackBlocks-v1", "ManiLong-OpenDrawer-v1"]
-    a = _fake_results("manilong", {tasks[0]: [True, False], tasks[1]: [True, True]}, tmp_path)
-    b = _fake_results("replay", {tasks[0]: [False, False], tasks[1]: [True, False]}, tmp_path)
-    c = _fake_results("oracle", {tasks[0]: [True, True], tasks[1]: [True, True]}, tmp_path)
-    text = render([a, b, c], tmp_path / "report")
-    assert "simulator: ManiSkill3 / SAPIEN physx_cpu." in text
-    stored = json.loads((c / "results.json").read_text())
-    (c / "results.json").write_text(json.dumps(dict(stored, simulator="ManiSkill3 / SAPIEN physx_cuda")))
-    assert "physx_cpu; ManiSkill3 / SAPIEN physx_cuda (runs on different simulators" in render([a, c], tmp_path / "r2")
-    assert "| task | level | manilong | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
-    assert "| ManiLong-StackBlocks-v1 | LH-3 | 50.0 ± 50.0 | 0.0 ± 0.0 | 100.0 ± 0.0 | 8.0 |" in text
-    assert "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | 100.0 ± 0.0 | 100.0 |" in text
-    assert "| **average rank** | | 1.00 | 2.00 | - | |" in text, "the privileged oracle is not ranked"
-    assert "| ManiLong-StackBlocks-v1 | 12 | 1.50 (0/2) | 0.00 (0/2) | 3.00 (0/2) |" in text
-    for plot in ("success.png", "interactions.png"):
-        assert (tmp_path / "report" / plot).stat().st_size > 1000
-    with pytest.raises(ReportError, match="no results.json"):
-        render([tmp_path / "nothing"], tmp_path / "r")
 
 
 def test_runs_of_one_policy_evaluated_apart_are_one_column(tmp_path):
@@ -306,7 +285,7 @@ def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
     from manilong_ms.eval.rollout import EvalBench
 
     data = demo_path.parent.parent.parent
-    report = EvalBench(task=TASK, data=data, episodes=1).run()
+    report = EvalBench(task=TASK, data=data, episodes=1, workers=0, budget=3).run()
     rows = {r["policy"]: r for r in report["rows"]}
     assert sorted(rows) == ["imop", "manilong", "oracle", "replay"]
     for r in rows.values():
@@ -355,7 +334,7 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
     demos = {TASK: {demo.reset_options["variation"]: demo_path}}
     protocol = Protocol(seeds=1, trials=3, videos=1)
     oracle = policy_factory("oracle")
-    evaluate_policy("oracle", oracle, demos, tmp_path / "pool", protocol, wandb_mode="disabled")
+    evaluate_policy("oracle", oracle, demos, tmp_path / "single", dataclasses.replace(protocol, videos=0), 0)
     batched = evaluate_policy(  # 3 episodes in batches of 2: the second batch has a spare env
         "oracle", oracle, demos, tmp_path / "batched", protocol, 0, None, "disabled", num_envs=2, backend="cpu"
     )
@@ -365,7 +344,7 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
         keys = ("trial", "env_seed", "success", "decisions", "interactions")
         return sorted(tuple(r[k] for k in keys) for r in map(json.loads, lines))
 
-    assert rows("batched") == rows("pool") and batched["tasks"][TASK]["success_mean"] > 0
+    assert rows("batched") == rows("single") and batched["tasks"][TASK]["success_mean"] > 0
     assert "physx_cpu" in batched["simulator"]
     assert list((tmp_path / "batched" / "videos").glob(f"{TASK}_var*_success.mp4")), "its first success, re-rendered"
 

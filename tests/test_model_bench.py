@@ -3,6 +3,7 @@ import pytest
 from manilong_ms.eval.model_bench import ModelsBench
 
 
+@pytest.mark.slow
 def test_models_bench_reports_every_network_and_kernels_against_their_references():
     report = ModelsBench(sizes=["tiny"], points=600, repeats=1).run()
     rows = {r["network"]: r for r in report["networks"] if r["device"] == "cpu"}

@@ -60,6 +60,7 @@ def test_positioning_only_changes_the_post_contact_pairs():
     assert not torch.allclose(a[~first], b[~first])
 
 
+@pytest.mark.slow
 def test_region_net_learns_a_planted_region():
     torch.manual_seed(0)
     xyz, feat = scene(1500, 20)

@@ -49,6 +49,7 @@ def _cfg(dataset, out, network, **kw) -> TrainConfig:
     return dataclasses.replace(base, **kw)
 
 
+@pytest.mark.slow
 def test_tables_pair_frames_of_the_same_split_and_carry_valid_labels(tables):
     frames, pairs = tables.frames, tables.pairs
     assert tables.meta["tasks"] == [TASK] and tables.meta["validation_every"] == 2
@@ -66,6 +67,7 @@ def test_tables_pair_frames_of_the_same_split_and_carry_valid_labels(tables):
     assert set(frames["phase"].tolist()) == {0, 1, 2}
 
 
+@pytest.mark.slow
 def test_rebuilding_reuses_finished_shards(dataset, tables):
     shard = tables.root / "shards" / f"{TASK}.pt"
     before = shard.stat().st_mtime_ns
@@ -80,6 +82,7 @@ def test_a_folder_without_manifest_is_refused(tmp_path):
         build_training_data(tmp_path)
 
 
+@pytest.mark.slow
 def test_augmentation_moves_points_and_poses_together(tables):
     index = torch.tensor([0, 3])
     rows = tables.frames[index]
@@ -194,6 +197,7 @@ def test_a_truncated_last_checkpoint_stops_resume_with_a_clear_error(dataset, ta
         train(dataclasses.replace(cfg, steps=10), tables)
 
 
+@pytest.mark.slow
 def test_a_non_finite_loss_stops_the_run_before_any_checkpoint(dataset, tables, tmp_path, monkeypatch):
     objective_cls = OBJECTIVES["region"][0]
     monkeypatch.setattr(objective_cls, "loss", lambda self, model, batch: torch.tensor(float("nan")))

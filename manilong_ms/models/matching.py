@@ -35,8 +35,11 @@ class MatchingConfig:
     level: int = 1
     """backbone level the clouds are matched at (0: the input grid; each level doubles the voxel edge)"""
     stages: int = 2
+    """cross-self-cross attention stages"""
     heads: int = 4
+    """attention heads"""
     temperature: float = 0.1
+    """dual-softmax temperature tau"""
     normalize: bool = True
     """L2-normalise the match features before the dual softmax (Lepard; IMOP: False with temperature 1.0)"""
     reregister: bool = False

@@ -26,7 +26,9 @@ class RegionConfig:
     backbone: str = "tiny"
     """PTv3 size: tiny | paper"""
     stages: int = 4
+    """cross-self-cross attention stages between the two scenes, each with its own logit head"""
     heads: int = 4
+    """attention heads"""
     temperature: float = 0.25
     """logits are divided by it (IMOP: 0.25)"""
     positioning: bool = True

@@ -36,8 +36,11 @@ class RoutingConfig:
     backbone: str = "tiny"
     """PTv3 size: tiny | paper"""
     width: int = 64
+    """feature width of the attention over the demo's steps"""
     heads: int = 4
+    """attention heads"""
     layers: int = 2
+    """attention layers over the demo's steps"""
 
 
 class StateRoutingNet(nn.Module):

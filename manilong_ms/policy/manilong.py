@@ -54,11 +54,11 @@ class ManiLongShotPolicy(Policy):
     ):
         self.device = torch.device(device)
         self.positioning, self.decompose, self.vlm = positioning, decompose, vlm or VLMConfig()
-        _, self.region_net, region_cfg = load_model(region or default_run("region"), device)
-        _, self.matcher_net, matcher_cfg = load_model(matcher or default_run("matcher"), device)
+        _, self.region_net, region_cfg = load_model(region or default_run("region"), device, "region")
+        _, self.matcher_net, matcher_cfg = load_model(matcher or default_run("matcher"), device, "matcher")
         self.points = dict(region=region_cfg["points"], matcher=matcher_cfg["points"])
         if self.routes:
-            _, self.router_net, router_cfg = load_model(router or default_run("router"), device)
+            _, self.router_net, router_cfg = load_model(router or default_run("router"), device, "router")
             self.points["router"] = router_cfg["points"]
         if not positioning:
             self.name += "-no-positioning"

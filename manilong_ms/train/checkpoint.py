@@ -42,7 +42,8 @@ def load_checkpoint(path: Path, required: tuple[str, ...] = ("model", "network",
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many kinds (pickle, zip, EOF) for a damaged file
-        raise CheckpointError(f"corrupt checkpoint {path}: {type(err).__name__}: {err}") from err
+        reason = str(err).strip().splitlines()[0][:120] if str(err).strip() else ""
+        raise CheckpointError(f"corrupt checkpoint {path}: {type(err).__name__}: {reason}") from err
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a manilong-ms checkpoint (format {FORMAT!r} expected)")
     missing = [k for k in required if k not in state]
@@ -60,15 +61,21 @@ def run_dir_model(run: Path) -> Path:
     raise CheckpointError(f"{run} holds no model.pt or best.pt")
 
 
-def load_model(run: Path, device: str | torch.device = "cpu") -> tuple[str, nn.Module, dict]:
-    """(network name, model in eval mode, the run's training config as a dict) from a run folder."""
+def load_model(
+    run: Path, device: str | torch.device = "cpu", network: str | None = None
+) -> tuple[str, nn.Module, dict]:
+    """(network name, model in eval mode, the run's training config as a dict) from a run folder; with
+    ``network``, a run of another network is refused."""
     from manilong_ms.train.objectives import OBJECTIVES
 
     path = run_dir_model(run)
     state = load_checkpoint(path)
-    network = state["network"]
-    if network not in OBJECTIVES:
-        raise CheckpointError(f"{path}: unknown network {network!r}")
+    found = state["network"]
+    if found not in OBJECTIVES:
+        raise CheckpointError(f"{path}: unknown network {found!r}")
+    if network is not None and found != network:
+        raise CheckpointError(f"{path} holds a {found} network, not the {network} network expected there")
+    network = found
     config = json.loads(state["config"])
     objective_cls, net_cfg_cls = OBJECTIVES[network]
     model = objective_cls(net_cfg_cls(**config[network]), None, config["points"]).build()

@@ -32,7 +32,9 @@ MATCH_THRESHOLD = 0.2
 @dataclass(frozen=True)
 class AugmentConfig:
     enabled: bool = True
+    """IMOP's augmentation: one random rigid motion per demo, applied to its points and poses together"""
     yaw_deg: float = 15.0
+    """degrees, uniform in [-yaw_deg, yaw_deg] about the vertical"""
     shift: float = 0.125
     """metres, uniform in [-shift, shift] on x and y"""
 

@@ -135,13 +135,12 @@ class MetricsLog:
         if not enabled:
             return
         if cfg.wandb.mode != "disabled":
-            import wandb
+            from manilong_ms.tracking import wandb_run
 
             run_id_path = out / "wandb_id.txt"
             if not run_id_path.exists():
                 atomic_write_text(run_id_path, secrets.token_hex(4))
-            os.environ.setdefault("WANDB_SILENT", "true")
-            self.run = wandb.init(
+            self.run = wandb_run(
                 project=cfg.wandb.project,
                 entity=cfg.wandb.entity,
                 mode=cfg.wandb.mode,
