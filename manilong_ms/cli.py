@@ -298,7 +298,7 @@ def demo(
     out: Annotated[Path, Output()] = Path("demo_out"),
     task: Annotated[str, Task()] = "ManiLong-StackBlocks-v1",
     trials: Annotated[int, AtLeast(1)] = 3,
-    workers: Annotated[int, AtLeast(1)] = 2,
+    workers: Annotated[int, AtLeast(0)] = 0,
 ) -> None:
     """The main job, offline: one demonstration of an unseen long-horizon task (recorded once, reused on rerun),
     then ManiLong-Shot (the committed tiny checkpoints), the replay baseline and the privileged oracle imitate it
@@ -308,7 +308,8 @@ def demo(
         out: output folder (the demonstration in OUT/<task>/oneshot, the evaluations and report in OUT/eval).
         task: the task to imitate.
         trials: new layouts per policy.
-        workers: evaluation worker processes.
+        workers: evaluation worker processes (0: this process, which reuses the env that recorded the
+            demonstration: for a few episodes faster than starting workers).
     """
     from manilong_ms.demos import episode_name, load_demo
     from manilong_ms.eval.expected import expectation

@@ -15,8 +15,9 @@ def _cache_dir(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def oneshot_data(tmp_path_factory, worker_id):
-    """``oneshot_data(task)``: a dataset folder holding ``<task>/oneshot/episode_000000.h5``, recorded once per test
-    session and shared by every test and xdist worker (tests must not write into it)."""
+    """``oneshot_data(task, split="oneshot")``: a dataset folder holding ``<task>/<split>/episode_000000.h5`` (for
+    ``variations``: variation 0's), recorded once per test session and shared by every test and xdist worker
+    (tests must not write into it)."""
     from filelock import FileLock
 
     from manilong_ms.cli import generate
@@ -24,11 +25,11 @@ def oneshot_data(tmp_path_factory, worker_id):
     root = tmp_path_factory.getbasetemp()
     root = root if worker_id == "master" else root.parent  # the workers' common folder
 
-    def get(task: str):
-        data = root / f"oneshot-{task}"
-        with FileLock(str(root / f"oneshot-{task}.lock")):
-            if not (data / task / "oneshot" / "episode_000000.json").exists():
-                generate(task, num_demos=1, split="oneshot", out=data)
+    def get(task: str, split: str = "oneshot"):
+        data = root / f"{split}-{task}"
+        with FileLock(str(root / f"{split}-{task}.lock")):
+            if not (data / task / split / "episode_000000.json").exists():
+                generate(task, num_demos=1, split=split, out=data)
         return data
 
     return get
@@ -80,6 +81,10 @@ class FileProgress:
 
 @pytest.hookimpl(trylast=True)  # after pytest's terminal reporter is registered
 def pytest_configure(config):
+    if hasattr(config, "workerinput"):  # an xdist worker: one torch thread each, or the workers fight for the cores
+        import torch
+
+        torch.set_num_threads(1)
     terminal = config.pluginmanager.get_plugin("terminalreporter")
     if terminal is not None and not hasattr(config, "workerinput"):  # the controller (or a run without xdist)
         config.pluginmanager.register(FileProgress(terminal), "manilong-file-progress")

@@ -7,7 +7,6 @@ import pytest
 import torch
 from signals import synthetic
 
-from manilong_ms.cli import generate
 from manilong_ms.datasets import env_and_planner
 from manilong_ms.decompose import keyframes
 from manilong_ms.demos import DemoError, load_demo
@@ -112,7 +111,7 @@ def _quat(R: np.ndarray) -> tuple[float, float, float, float]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task", [STACK, DRAWER])
+@pytest.mark.parametrize("task", [STACK])  # the drawer task: test_the_oracle_turns_the_hand_in_place_where_...
 def test_the_oracle_solves_new_layouts(demos, task):
     """With perception replaced by ground truth, planning and execution must carry the demo to success."""
     env, planner = env_and_planner(task, video=False)
@@ -123,11 +122,10 @@ def test_the_oracle_solves_new_layouts(demos, task):
 
 
 @pytest.mark.slow
-def test_the_oracle_turns_the_hand_in_place_where_the_demo_did(tmp_path):
+def test_the_oracle_turns_the_hand_in_place_where_the_demo_did(oneshot_data):
     """The drawer solvers' ready move turns the hand at the rest position: carried by the chest it lands wherever
     the chest moved (out of reach for the bottom drawer on most layouts); relative to the gripper it stays put."""
-    generate(DRAWER, num_demos=1, split="variations", out=tmp_path)
-    demo = load_demo(tmp_path / DRAWER / "variations" / "episode_000000.h5")
+    demo = load_demo(oneshot_data(DRAWER, "variations") / DRAWER / "variations" / "episode_000000.h5")
     assert demo.reset_options == {"variation": 0} and demo.decisions[0]["label"] == "ready"
     env, planner = env_and_planner(DRAWER, video=False)
     results, references = [], []

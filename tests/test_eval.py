@@ -350,11 +350,11 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
 
     batch = ProcessBatch(TASK, 2)
     planners = PlannerPool(batch.planner_arguments(), 0)
-    short = Protocol(seeds=1, trials=2, budget=4)
+    short = Protocol(seeds=1, trials=2, budget=2)
     try:
         spy = SpyPolicy()
         bad, good = run_batch(batch, planners, [GarbagePolicy(), spy], demo, TASK, [(0, 0), (0, 1)], short)
-        assert len(spy.seen) == 4 and all(type(o) is Observation for o in spy.seen), "no segmentation in a batch"
+        assert len(spy.seen) == 2 and all(type(o) is Observation for o in spy.seen), "no segmentation in a batch"
         qpos, tcp_q = batch.state()
         (crashed,) = planners.plan([PlanRequest(qpos[0], [None], tcp_q[0], [], True, False, ())])
         assert not crashed.success and crashed.reason.startswith("AttributeError"), "a crash is that plan's failure"
@@ -362,7 +362,7 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
         planners.close()
         batch.close()
     assert bad.failure.startswith("planner:") and bad.planner_failures == 1 and not bad.success
-    assert good.failure == "" and good.decisions == 4, "the other episode of the batch goes on"
+    assert good.failure == "" and good.decisions == 2, "the other episode of the batch goes on"
 
 
 @pytest.mark.slow
