@@ -128,6 +128,9 @@ def ask(cfg: VLMConfig, prompt: str) -> str:
         resp = requests.post(url, json=body, headers=headers, timeout=cfg.timeout)
     except requests.Timeout:
         raise VLMError(f"{url}: no answer within {cfg.timeout} s") from None
+    except requests.ConnectionError as err:  # its message nests the whole urllib3 retry chain
+        reason = "connection refused" if "refused" in str(err).lower() else type(err).__name__
+        raise VLMError(f"{url}: request failed ({reason})") from None
     except requests.RequestException as err:
         raise VLMError(f"{url}: request failed ({err})") from None
     if resp.status_code != 200:
@@ -162,6 +165,6 @@ def decompose_vlm(
         result = decompose_rules(gripper_command, gripper_opening, qvel, rules or RuleConfig())
         result.method, result.note = "rules (VLM fallback)", "VLM failed, fell back to the rules: " + "; ".join(errors)
         return result
-    raise VLMError(
-        f"no valid decomposition from {cfg.model} at {cfg.base_url} in {cfg.retries} attempts: " + "; ".join(errors)
-    )
+    reasons = {e.split(": ", 1)[1] for e in errors}
+    tried = f"no valid decomposition from {cfg.model} at {cfg.base_url} in {cfg.retries} attempts"
+    raise VLMError(f"{tried}, each: {reasons.pop()}" if len(reasons) == 1 else f"{tried}: " + "; ".join(errors))

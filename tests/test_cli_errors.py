@@ -115,7 +115,7 @@ CASES = {
     "report of a folder without results": (["report", "empty"], "empty has no results.json"),
     "VLM endpoint refused": (
         ["decompose", "--demo", f"DATA/{DEMO}.h5", "--method", "vlm", "--plot", "timeline.png"],
-        "request failed",
+        "/chat/completions: request failed (connection refused)",
     ),
     "VLM answer not JSON": (
         ["decompose", "--demo", f"DATA/{DEMO}.h5", "--method", "vlm", "--plot", "timeline.png"],

@@ -48,24 +48,24 @@ def test_metadata_matches_the_papers_levels(env):
 
 
 @pytest.mark.slow
-def test_the_solver_solves_two_seeds_and_a_seed_reproduces_its_episode(env):
+def test_the_solver_solves_a_seed_and_reproduces_its_episode(env):
     """The solver's rate over 100 seeds is an acceptance figure (``manilong solve --episodes 100``); here it solves
-    two fixed seeds, and the first one again with the same end state."""
+    one fixed seed, twice, to the same end state (two episodes a task: the suite's budget grows with the tasks)."""
     env.reset(seed=4)
     planner = MotionPlanner.for_env(env)  # one planner for all episodes, as ``manilong solve`` and demos use it
 
-    def final_poses(seed):
-        outcome = run_solver(env, seed, planner=planner)
-        objects = env.unwrapped.graspable_objects().values()
-        return outcome, torch.cat([o.pose.raw_pose[:, :3] for o in objects])
+    def positions():
+        return torch.cat([o.pose.raw_pose[:, :3] for o in env.unwrapped.graspable_objects().values()])
 
-    first, a = final_poses(4)
-    other_outcome, other = final_poses(6)
-    again, b = final_poses(4)
-    assert first.success and other_outcome.success, (first.failure, other_outcome.failure)
+    start = positions()
+    first = run_solver(env, 4, planner=planner)
+    a = positions()
+    again = run_solver(env, 4, planner=planner)
+    b = positions()
+    assert first.success and again.success, (first.failure, again.failure)
     # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets, so
     # the settling at the end of a move can take a step more or less and the end state agrees to within a
-    # centimetre (stacked cups settle the most), while another seed ends elsewhere
-    assert again.success and abs(first.steps - again.steps) <= 5
+    # centimetre (stacked cups settle the most), while the objects did move
+    assert abs(first.steps - again.steps) <= 5
     torch.testing.assert_close(a, b, atol=1e-2, rtol=0)
-    assert (a - other).abs().max() > 0.03
+    assert (a - start).abs().max() > 0.03
