@@ -42,8 +42,9 @@ def load_checkpoint(path: Path, required: tuple[str, ...] = ("model", "network",
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many kinds (pickle, zip, EOF) for a damaged file
-        reason = str(err).strip().splitlines()[0][:120] if str(err).strip() else ""
-        raise CheckpointError(f"corrupt checkpoint {path}: {type(err).__name__}: {reason}") from err
+        raise CheckpointError(
+            f"corrupt checkpoint {path}: {type(err).__name__} (damaged, or not a file torch.save wrote)"
+        ) from err
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a manilong-ms checkpoint (format {FORMAT!r} expected)")
     missing = [k for k in required if k not in state]
