@@ -33,7 +33,7 @@ import manilong_ms
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.policy import POLICIES
 from manilong_ms.usage import AtLeast, Exists, Task
-from manilong_ms.video import FrameRecorder, outcome_text
+from manilong_ms.video import FrameRecorder, header, outcome_text
 
 DEFAULT_BUDGET = {"SH": 25, "LH": 50}
 TIMING = ("reset", "observe", "policy", "planning", "execution")
@@ -152,14 +152,12 @@ def _episode_job(task: str, demo_path: str, seed: int, trial: int, protocol: Pro
         _WORKER[key] = load_demo(Path(demo_path))
     result = run_episode(env, planner, _WORKER["policy"], _WORKER[key], task, seed, trial, protocol)
     if video:
-        from manilong_ms.tasks.registry import short_name
-
         env.decision = result.decisions  # not the round in which the policy stopped
         budget = decision_budget(protocol, task)
-        header = f"{short_name(task)} var {result.variation} | {result.policy} | seed {result.env_seed}"
+        title = header(task, result.variation, result.policy, result.env_seed)
         end = outcome_text(result.success, result.decisions, budget, result.failure)
         name = f"{task}_var{result.variation}_seed{seed}_trial{trial}_{'success' if result.success else 'failure'}"
-        env.save(Path(video_dir) / f"{name}.mp4", header, end, result.success, budget)
+        env.save(Path(video_dir) / f"{name}.mp4", title, end, result.success, budget)
     return asdict(result)
 
 

@@ -33,9 +33,9 @@ import numpy as np
 from mani_skill.utils.wrappers import RecordEpisode
 
 from manilong_ms.agents.planner import MotionPlanner
-from manilong_ms.tasks.registry import get_task, short_name
+from manilong_ms.tasks.registry import get_task
 from manilong_ms.tasks.solver import run_solver
-from manilong_ms.video import FrameRecorder, outcome_text
+from manilong_ms.video import FrameRecorder, header, outcome_text
 
 COMPRESSION = dict(compression="gzip", compression_opts=4)
 EPISODE_FILE = re.compile(r"episode_(\d{6})\.json")
@@ -214,8 +214,8 @@ def record_episode(
             dec.attrs["id_map"] = json.dumps({str(i): list(v) for i, v in frames[0]["id_map"].items()})
     out_dir.mkdir(parents=True, exist_ok=True)
     if frames_env is not None:
-        header = f"{short_name(base.task_id)} var {int(base.variation[0])} | scripted demonstration | seed {seed}"
-        frames_env.save(out_dir / f"{name}.mp4", header, outcome_text(True, len(frames), 0), True)
+        title = header(base.task_id, int(base.variation[0]), "scripted demonstration", seed)
+        frames_env.save(out_dir / f"{name}.mp4", title, outcome_text(True, len(frames), 0), True)
     (tmp / h5_path.name).replace(out_dir / h5_path.name)
     (tmp / f"{name}.json").replace(out_dir / f"{name}.json")
     shutil.rmtree(tmp, ignore_errors=True)

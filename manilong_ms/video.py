@@ -65,6 +65,13 @@ def caption(frame: np.ndarray, lines: Sequence[str], colors: Sequence[tuple[int,
     return out
 
 
+def header(task: str, variation: int | None, who: str, seed: int) -> str:
+    """The caption's first line: ``StackBlocks var 19 | oracle | seed 20000000``."""
+    from manilong_ms.tasks.registry import short_name
+
+    return f"{short_name(task)} var {variation} | {who} | seed {seed}"
+
+
 def outcome_text(success: bool, decisions: int, budget: int, failure: str = "") -> str:
     """The episode's end in words: its success, or its failure with the reason (``EpisodeResult.failure``)."""
 
