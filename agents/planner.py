@@ -18,6 +18,10 @@ from mplib.pymp.collision_detection import fcl
 
 from manilong_ms.agents.xarm7 import XArm7
 
+MAX_JOINT_STEP = 0.3
+"""rad: the most any arm joint may move between consecutive targets of a plan (one control step apart); a plan with
+a larger jump (IK landing on another branch, e.g. the last joint 2 pi away) would swing the arm through the scene"""
+
 
 @dataclass(frozen=True)
 class Box:
@@ -60,6 +64,12 @@ def as_pose(target: sapien.Pose | np.ndarray) -> sapien.Pose:
     if mat.shape != (4, 4):
         raise ValueError(f"target pose must be a sapien.Pose or a 4x4 matrix, got shape {mat.shape}")
     return sapien.Pose(mat)
+
+
+def _jump_free(path: np.ndarray, qpos: np.ndarray) -> bool:
+    """Whether no joint moves more than ``MAX_JOINT_STEP`` between consecutive targets, starting from ``qpos``."""
+    full = np.vstack([np.asarray(qpos)[: path.shape[1]], path])
+    return float(np.abs(np.diff(full, axis=0)).max()) <= MAX_JOINT_STEP
 
 
 class MotionPlanner:
@@ -138,6 +148,15 @@ class MotionPlanner:
             return None
         return q
 
+    def reachable(self, poses: sapien.Pose | list[sapien.Pose], qpos: np.ndarray) -> bool:
+        """Whether a collision-free IK solution reaches one of the equivalent world-frame TCP ``poses`` (bounded,
+        seeded: closed-loop IK from ``qpos``, then from a fixed set of start configurations)."""
+        qpos = np.asarray(qpos, dtype=np.float64)
+        return any(
+            self._reachable(self.planner.transform_goal_to_wrt_base(np.hstack([p.p, p.q])), qpos)
+            for p in (poses if isinstance(poses, list) else [poses])
+        )
+
     def _reachable(self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = 20) -> bool:
         """Whether a collision-free IK solution exists: closed-loop IK from ``qpos``, then from a fixed,
         seeded set of start configurations (mplib's own IK restarts from an unseeded random state)."""
@@ -166,11 +185,12 @@ class MotionPlanner:
             return None
         end = refined[: path.shape[1]]
         jump = np.abs(end - path[-1]).max()
-        if jump > 1.0:  # IK landed on another branch (e.g. the last joint wrapped by 2 pi): not a refinement
+        if jump > MAX_JOINT_STEP:  # IK landed on another branch (e.g. the last joint wrapped by 2 pi)
             return None
         return path if jump < 1e-4 else np.vstack([path, end])
 
     def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
+        # ``max_joint_step`` is per IK sample (a centimetre apart), before time parameterisation
         """A straight TCP line (position lerp, rotation slerp) solved by IK every centimetre / 3 degrees,
         checked for collisions and joint jumps, then time-parameterised."""
         start = self._ee_pose(qpos)
@@ -234,18 +254,19 @@ class MotionPlanner:
                 return line
             res = self.planner.plan_screw(goal, qpos.copy(), time_step=self.control_dt)
             path = self._finish_on_target(res["position"], qpos, goal_base) if res["status"] == "Success" else None
-            if path is not None:
+            if path is not None and _jump_free(path, qpos):
                 return PlanResult(True, path, "", "screw")
-            screw_reason = res["status"] if res["status"] != "Success" else "ended off target"
+            screw_reason = res["status"] if res["status"] != "Success" else "ended off target or jumped"
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
                 return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}")
             with _native_stdout_silenced():  # OMPL prints every invalid start state to stdout, breaking --json
                 res = self.planner.plan_qpos_to_pose(
                     goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
                 )
-            if res["status"] == "Success":
+            if res["status"] == "Success" and _jump_free(res["position"], qpos):
                 return PlanResult(True, res["position"], "", "rrt_connect")
-            return PlanResult(False, reason=f"screw: {screw_reason}; rrt_connect: {res['status']}")
+            rrt_reason = res["status"] if res["status"] != "Success" else "joint jump in the path"
+            return PlanResult(False, reason=f"screw: {screw_reason}; rrt_connect: {rrt_reason}")
         except RuntimeError as err:  # mplib raises on degenerate goals; a failed plan is a result
             return PlanResult(False, reason=f"planner error: {err}")
         finally:

@@ -9,6 +9,7 @@ import sapien
 import torch
 from mani_skill.agents.base_agent import BaseAgent, Keyframe
 from mani_skill.agents.controllers import (
+    PDEEPosControllerConfig,
     PDEEPoseControllerConfig,
     PDJointPosControllerConfig,
     PDJointPosMimicControllerConfig,
@@ -29,9 +30,10 @@ REST_QPOS = np.array([0.0, -0.35, 0.0, 0.75, 0.0, 1.1, 0.0, GRIPPER_OPEN, GRIPPE
 
 @register_agent()
 class XArm7(BaseAgent):
-    """xArm7 + parallel gripper. Action layout in every controller: 7 arm values, then 1 gripper value in
-    [-1, 1] (1: fingers at 0.04 m, open; -1: target -0.01 m, closed: the negative target keeps force on thin
-    objects)."""
+    """xArm7 + parallel gripper. Action layout in every controller: the arm's values (7 joints for ``pd_joint_*``,
+    a TCP pose for ``pd_ee_pose`` / ``pd_ee_delta_pose``, a TCP translation for ``pd_ee_delta_pos``), then 1
+    gripper value in [-1, 1] (1: fingers at 0.04 m, open; -1: target -0.01 m, closed: the negative target keeps
+    force on thin objects)."""
 
     uid = "xarm7"
     urdf_config = dict(
@@ -73,6 +75,7 @@ class XArm7(BaseAgent):
             pd_ee_delta_pose=PDEEPoseControllerConfig(
                 pos_lower=-0.1, pos_upper=0.1, rot_lower=-0.1, rot_upper=0.1, **ee_kw
             ),
+            pd_ee_delta_pos=PDEEPosControllerConfig(pos_lower=-0.1, pos_upper=0.1, **ee_kw),
         )
         gripper = PDJointPosMimicControllerConfig(
             self.gripper_joint_names,

@@ -10,17 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from manilong_ms.cache import atomic_write_text
-
-PAPER = {
-    "ManiLong-CloseJar-v1": 96.8,
-    "ManiLong-MeatOffGrill-v1": 100.0,
-    "ManiLong-OpenDrawer-v1": 100.0,
-    "ManiLong-TakeItemOutOfDrawer-v1": 76.0,
-    "ManiLong-PutItemInDrawer-v1": 65.3,
-    "ManiLong-StackBlocks-v1": 8.0,
-}
-"""ManiLong-Shot's success (%) in the paper (RLBench / CoppeliaSim, a different simulator)"""
-PAPER_MEANS = dict(sh_mean=90.4, lh_mean=30.2)
+from manilong_ms.tasks.registry import PAPER_MODELS, get_task, paper_table, short_name
 
 
 class ReportError(ValueError):
@@ -187,7 +177,6 @@ def _pyplot():
 
 def _success_figure(results: list[dict], tasks: list[str]):
     """Per-task bars of each column's success (mean over seeds, the std as whiskers), each labelled."""
-    from manilong_ms.tasks.registry import short_name
 
     plt = _pyplot()
 
@@ -287,7 +276,6 @@ def _plots(results: list[dict], tasks: list[str], episodes: list[list[dict]], ou
 
 def _variation_table(results: list[dict], tasks: list[str], names: list[str]) -> list[str]:
     """Success per task variation (runs with ``--all-variations``); nothing when every run has one per task."""
-    from manilong_ms.tasks.registry import get_task
 
     if all(len(r["tasks"][t].get("per_variation", {})) <= 1 for r in results for t in r["tasks"]):
         return []
@@ -327,34 +315,42 @@ def render(runs: list[Path], out: Path) -> str:
     ranks = iter(average_ranks(ranked, shared))
     rank_cells = ["-" if r.get("privileged") else f"{next(ranks):.2f}" for r in results]
     simulators = sorted({r["simulator"] for r in results})
+    paper, paper_models = paper_table(), list(PAPER_MODELS.values())
     lines = [
         "# One-shot evaluation",
         "",
         f"Protocol: {protocol_text(results[0]['protocol'], levels)}; simulator: {'; '.join(simulators)}"
         f"{' (runs on different simulators differ by their physics too)' if len(simulators) > 1 else ''}"
         ". Success in %, mean ± std over "
-        "seeds. The paper's column is ManiLong-Shot on RLBench (CoppeliaSim), a different simulator and robot. "
+        "seeds. The paper's columns are its figures on RLBench (CoppeliaSim, a Franka Panda), a different simulator "
+        "and robot; its long-horizon baselines were fine-tuned with 5 demos, IMOP and ManiLong-Shot are one-shot; "
+        "its means here are over the same tasks as ours. "
         "A privileged policy sees the simulator's ground truth (it measures the execution pipeline's ceiling) and "
         "is not ranked.",
         "",
-        "| task | level | " + " | ".join(names) + " | paper (ManiLong-Shot) |",
-        "|---|---|" + "---|" * len(names) + "---|",
+        "| task | level | " + " | ".join(names) + " | " + " | ".join(f"paper {m}" for m in paper_models) + " |",
+        "|---|---|" + "---|" * (len(names) + len(paper_models)),
     ]
     for task in tasks:
         level = next(r["tasks"][task]["level"] for r in results if task in r["tasks"])
         cells = [_cell(r["tasks"].get(task)) for r in results]
-        paper = f"{PAPER[task]:.1f}" if task in PAPER else "-"
-        lines.append(f"| {task} | {level} | " + " | ".join(cells) + f" | {paper} |")
-    for key in (k for k, h in (("sh_mean", "SH"), ("lh_mean", "LH")) if h in {lv[:2] for lv in levels}):
+        figures = paper.get(short_name(task), {}).get("figures", {})
+        cells += [f"{figures[m]:.1f}" if m in figures else "-" for m in paper_models]
+        lines.append(f"| {task} | {level} | " + " | ".join(cells) + " |")
+    for key, group in (("sh_mean", "SH"), ("lh_mean", "LH")):
+        if group not in {lv[:2] for lv in levels}:
+            continue
         vals = [r["summary"][key] for r in results]
         cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
-        lines.append(f"| **{key.replace('_', ' ')}** | | " + " | ".join(cells) + f" | {PAPER_MEANS[key]:.1f} |")
+        same = [paper[n]["figures"] for n in map(short_name, tasks) if n in paper and paper[n]["level"][:2] == group]
+        cells += [f"{np.mean([f[m] for f in same]):.1f}" if same else "-" for m in paper_models]
+        lines.append(f"| **{key.replace('_', ' ')}** | | " + " | ".join(cells) + " |")
     for level in sorted({lv for r in results for lv in r["summary"]["levels"]} - {"SH"}):  # SH: the sh mean
         vals = [r["summary"]["levels"].get(level) for r in results]
         cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
-        lines.append(f"| {level} mean | | " + " | ".join(cells) + " | |")
+        lines.append(f"| {level} mean | | " + " | ".join(cells + ["-"] * len(paper_models)) + " |")
     rank_label = "average rank" if len(shared) == len(tasks) else f"average rank ({len(shared)} shared tasks)"
-    lines.append(f"| **{rank_label}** | | " + " | ".join(rank_cells) + " | |")
+    lines.append(f"| **{rank_label}** | | " + " | ".join(rank_cells + ["-"] * len(paper_models)) + " |")
     lines += [
         "",
         "Interactions completed per episode (mean over the episodes). A physical interaction is one stage of "

@@ -34,3 +34,7 @@ MANISKILL_LOGGER = "mani_skill "
 """the name ManiSkill 3.0.1 gives its logger (trailing space included); getLogger finds it before or after import"""
 logging.getLogger(MANISKILL_LOGGER).addFilter(_Once())
 select_vulkan_driver()
+
+# last: the tasks import the package's modules; importing manilong_ms registers every task with ManiSkill and
+# gymnasium, as importing mani_skill.envs does ManiSkill's (its tools then find ours by id)
+import manilong_ms.tasks  # noqa: E402, F401

@@ -25,6 +25,8 @@ from manilong_ms.train.config import NETWORKS, TrainConfig
 from manilong_ms.usage import AtLeast, Exists, Output, Task, UsageError, checked, one_line_parse_errors
 
 JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
+Suite = Literal["sh", "lh", "lh-1", "lh-2", "lh-3", "slice", "all"]
+"""``tasks.registry.SUITES`` (spelled out here: the CLI's help is built without importing the tasks)"""
 
 
 def _tasks():
@@ -34,17 +36,18 @@ def _tasks():
 
 
 def _chosen_tasks(tasks: list[str] | None, suite: str | None) -> list[str]:
-    from manilong_ms.datasets import SLICE_ONESHOT
+    from manilong_ms.datasets import evaluated_tasks
 
-    chosen = list(tasks or []) + (list(SLICE_ONESHOT) if suite == "slice" else [])
+    chosen = list(tasks or []) + (evaluated_tasks(suite) if suite else [])
     if not chosen:
-        raise UsageError("give --tasks ID [ID ...] or --suite slice")
+        raise UsageError("give --tasks ID [ID ...] or --suite NAME")
     return chosen
 
 
 @checked
 def tasks(json_out: JsonFlag = False) -> None:
-    """List every registered task with its level, number of interactions and variations.
+    """List every registered task with its level, number of interactions, variations, the RLBench task it
+    rebuilds and the paper's success (%) of each model on it.
 
     Args:
         json_out: print the list as JSON.
@@ -53,9 +56,13 @@ def tasks(json_out: JsonFlag = False) -> None:
     if json_out:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{'task':34s} {'level':6s} {'interactions':>12s} {'variations':>10s}")
+    width = {m: max(len(m), 5) for m in (rows[0]["paper"] if rows else {})}
+    header = " ".join(f"{m:>{w}}" for m, w in width.items())
+    print(f"{'task':40s} {'level':6s} {'interactions':>12s} {'variations':>10s}  paper: {header}")
     for r in rows:
-        print(f"{r['task_id']:34s} {r['level']:6s} {r['num_interactions']:12d} {r['num_variations']:10d}")
+        cells = (f"{r['paper'][m]:>{w}.1f}" if m in r["paper"] else f"{'-':>{w}}" for m, w in width.items())
+        paper = "       " + " ".join(cells)
+        print(f"{r['task_id']:40s} {r['level']:6s} {r['num_interactions']:12d} {r['num_variations']:10d}  {paper}")
 
 
 @checked
@@ -107,7 +114,7 @@ def solve(
 @checked
 def generate(
     task: Annotated[str | None, Task()] = None,
-    suite: Literal["slice"] | None = None,
+    suite: Suite | None = None,
     num_demos: Annotated[int | None, AtLeast(1)] = None,
     split: Literal["train", "oneshot", "variations"] = "train",
     out: Annotated[Path, Output()] = Path("demos"),
@@ -120,8 +127,9 @@ def generate(
 
     Args:
         task: the task to record (give this or --suite).
-        suite: 'slice': 100 demos of each short-horizon training task, one demo of each long-horizon task and
-            the long-horizon evaluation seeds.
+        suite: 100 training demos of each short-horizon task of the suite and one one-shot demo (with the
+            evaluation seeds) of each task it evaluates; 'slice' (the vertical slice) evaluates only its long-horizon
+            tasks; 'sh', 'lh', 'lh-1', 'lh-2', 'lh-3' by level; 'all'.
         num_demos: episodes to record (default: 10 of train, 1 of oneshot, one per variation of variations).
         split: 'train' (training demos), 'oneshot' (the demonstration evaluations imitate) or 'variations'
             (episode k shows variation k).
@@ -130,16 +138,16 @@ def generate(
         point_clouds: store the fused point cloud of every decision frame (policies and training need them).
         video: also write an mp4 of each episode.
     """
-    from manilong_ms.datasets import VARIATIONS, Job, Plan, slice_plan
+    from manilong_ms.datasets import VARIATIONS, Job, Plan, suite_plan
     from manilong_ms.datasets import generate as run
     from manilong_ms.tasks.registry import get_task
 
     if (task is None) == (suite is None):
         raise UsageError("give exactly one of --task or --suite")
-    if suite == "slice":
+    if suite is not None:
         if num_demos is not None:
-            raise UsageError("--num-demos: the slice suite has fixed counts; give --task to choose a count")
-        plan = slice_plan()
+            raise UsageError("--num-demos: a suite has fixed counts; give --task to choose a count")
+        plan = suite_plan(suite)
     else:
         variations = get_task(task).info().num_variations
         count = num_demos if num_demos is not None else {"train": 10, "oneshot": 1, VARIATIONS: variations}[split]
@@ -474,7 +482,7 @@ def evaluate(
     out: Annotated[Path, Output()],
     data: Annotated[Path, Exists("dir")],
     tasks: Annotated[list[str] | None, Task()] = None,
-    suite: Literal["slice"] | None = None,
+    suite: Suite | None = None,
     seeds: Annotated[int, AtLeast(1)] = 5,
     trials: Annotated[int, AtLeast(1)] = 25,
     budget: Annotated[int, AtLeast(0)] = 0,
@@ -498,7 +506,8 @@ def evaluate(
         out: run folder.
         data: dataset folder holding the one-shot demonstrations.
         tasks: task ids to evaluate (and/or --suite).
-        suite: 'slice': the four long-horizon tasks of the vertical slice.
+        suite: the tasks a suite evaluates: 'slice' (the vertical slice's long-horizon tasks), 'sh', 'lh',
+            'lh-1', 'lh-2', 'lh-3' (by level) or 'all'.
         seeds: evaluation seeds; the success rate's mean and std are over them.
         trials: new layouts per seed.
         budget: decisions per episode (0: 25 for short-horizon, 50 for long-horizon tasks).
@@ -542,7 +551,7 @@ def diagnose(
     data: Annotated[Path, Exists("dir")],
     policy: Literal["manilong", "imop"] = "manilong",
     tasks: Annotated[list[str] | None, Task()] = None,
-    suite: Literal["slice"] | None = None,
+    suite: Suite | None = None,
     seeds: Annotated[int, AtLeast(1)] = 1,
     trials: Annotated[int, AtLeast(1)] = 10,
     budget: Annotated[int, AtLeast(0)] = 0,
@@ -561,7 +570,8 @@ def diagnose(
         data: dataset folder holding the one-shot demonstrations.
         policy: the learned policy to diagnose.
         tasks: task ids (and/or --suite).
-        suite: 'slice': the four long-horizon tasks of the vertical slice.
+        suite: the tasks a suite evaluates: 'slice' (the vertical slice's long-horizon tasks), 'sh', 'lh',
+            'lh-1', 'lh-2', 'lh-3' (by level) or 'all'.
         seeds: evaluation seeds.
         trials: layouts per seed.
         budget: decisions per episode (0: 25 short-horizon, 50 long-horizon).

@@ -41,15 +41,8 @@ MAX_ATTEMPTS = 5
 MANIFEST = "manifest.json"
 FORMAT = "manilong-ms demos v1"
 
-SLICE_TRAIN = ("ManiLong-CloseJar-v1", "ManiLong-MeatOffGrill-v1", "ManiLong-OpenDrawer-v1")
-SLICE_ONESHOT = (
-    "ManiLong-PutItemInDrawer-v1",
-    "ManiLong-TakeItemOutOfDrawer-v1",
-    "ManiLong-StackCups-v1",
-    "ManiLong-StackBlocks-v1",
-)
-SLICE_TRAIN_DEMOS = 100  # the paper's count per short-horizon training task
-SLICE_EVAL_EPISODES = 100
+TRAIN_DEMOS = 100  # the paper's count per short-horizon training task
+EVAL_EPISODES = 100
 
 
 def reset_options(split: str, index: int) -> dict:
@@ -83,10 +76,23 @@ class Plan:
     eval_episodes: dict[str, int] = field(default_factory=dict)
 
 
-def slice_plan(train_demos: int = SLICE_TRAIN_DEMOS, eval_episodes: int = SLICE_EVAL_EPISODES) -> Plan:
-    """The vertical slice: training demos of the SH tasks, one demo of each LH task, LH evaluation seeds."""
-    jobs = [Job(t, "train", train_demos) for t in SLICE_TRAIN] + [Job(t, "oneshot", 1) for t in SLICE_ONESHOT]
-    return Plan(jobs, {t: eval_episodes for t in SLICE_ONESHOT})
+def evaluated_tasks(suite: str) -> list[str]:
+    """The tasks a suite evaluates one-shot: every task of it, except that the vertical slice evaluates only its
+    long-horizon tasks (its short-horizon tasks are what the networks train on)."""
+    from manilong_ms.tasks.registry import get_task, suite_tasks
+
+    tasks = suite_tasks(suite)
+    return [t for t in tasks if get_task(t).level != "SH"] if suite == "slice" else tasks
+
+
+def suite_plan(suite: str, train_demos: int = TRAIN_DEMOS, eval_episodes: int = EVAL_EPISODES) -> Plan:
+    """A suite's dataset: training demos of its short-horizon tasks, one one-shot demo of each task it evaluates
+    (``evaluated_tasks``) and their evaluation seeds."""
+    from manilong_ms.tasks.registry import get_task, suite_tasks
+
+    train = [Job(t, "train", train_demos) for t in suite_tasks(suite) if get_task(t).level == "SH"]
+    evaluated = evaluated_tasks(suite)
+    return Plan(train + [Job(t, "oneshot", 1) for t in evaluated], {t: eval_episodes for t in evaluated})
 
 
 # ---------------------------------------------------------------------------------------------- generation

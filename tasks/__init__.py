@@ -1,10 +1,12 @@
-"""ManiLong tasks: importing this package registers every task with ManiSkill and gymnasium."""
+"""ManiLong tasks: importing this package imports every task module under ``short_horizon/`` and
+``long_horizon/``, which registers each task with ManiSkill and gymnasium (adding a task is adding a file)."""
 
-from manilong_ms.tasks.long_horizon import (  # noqa: F401
-    put_item_in_drawer,
-    stack_blocks,
-    stack_cups,
-    take_item_out_of_drawer,
-)
+import importlib
+import pkgutil
+
+from manilong_ms.tasks import long_horizon, short_horizon
 from manilong_ms.tasks.registry import SOLVERS, TASKS, get_solver, get_task  # noqa: F401
-from manilong_ms.tasks.short_horizon import close_jar, meat_off_grill, open_drawer  # noqa: F401
+
+for _package in (short_horizon, long_horizon):
+    for _module in sorted(pkgutil.iter_modules(_package.__path__), key=lambda m: m.name):
+        importlib.import_module(f"{_package.__name__}.{_module.name}")

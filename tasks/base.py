@@ -15,6 +15,7 @@ Cameras (RLBench's exact static poses are not known; these views cover the works
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -38,7 +39,8 @@ ROBOT_BASE = sapien.Pose(p=[-0.45, 0.0, 0.0])
 TABLE_HEIGHT = 0.752  # RLBench's table top above the floor
 TABLE_HALF_SIZE = (0.675, 0.7, 0.02)  # x from -0.8 to 0.55, y +-0.7, 4 cm thick
 TABLE_CENTER = (-0.125, 0.0, -0.02)
-LEVELS = ("SH", "LH-1", "LH-2", "LH-3")
+INTERACTIONS = {"SH": 3, "LH-1": 6, "LH-2": 9, "LH-3": 12}
+"""the paper's levels and the physical interactions a task of each needs"""
 STATIC_CAMERAS = {  # name: (eye, look-at target, vertical fov in degrees), world frame
     "front": ((1.1, 0.0, 0.8), (0.0, 0.0, 0.1), 40),
     "left_shoulder": ((-0.55, 0.45, 0.75), (0.1, -0.05, 0.0), 60),
@@ -64,13 +66,27 @@ class PointCloudConfig:
 
 @dataclass(frozen=True)
 class TaskInfo:
-    """Task metadata: paper level, number of physical interactions, variation count and names."""
+    """Task metadata: paper level, number of physical interactions, variation count and names, the RLBench task
+    it rebuilds and the paper's success (%) of every model on it (empty for a task the paper does not have)."""
 
     task_id: str
     level: str
     num_interactions: int
     num_variations: int
     variation_names: tuple[str, ...]
+    rlbench: str
+    paper: dict[str, float]
+
+
+@dataclass(frozen=True)
+class NearMiss:
+    """A state edit of env 0 made right after a reset, and what ``evaluate()["success"]`` must then read: the
+    object 2-3 cm outside the goal, on the wrong target, tilted, a distractor instead of the target (False), or
+    a valid goal state (True). Every task declares a table of them (``near_misses``); one test runs them all."""
+
+    name: str
+    edit: Callable[[ManiLongEnv], None]
+    success: bool
 
 
 class ManiLongEnv(BaseEnv):
@@ -78,12 +94,22 @@ class ManiLongEnv(BaseEnv):
     ``_load_task``, ``_initialize_task``, ``evaluate``, ``planning_obstacles`` and ``task_state``."""
 
     SUPPORTED_ROBOTS = ["xarm7"]
-    SUPPORTED_REWARD_MODES = ["sparse", "none"]
+    SUPPORTED_REWARD_MODES = ["normalized_dense", "dense", "sparse", "none"]
     agent: XArm7
     task_id: ClassVar[str] = ""
     level: ClassVar[str] = "SH"
     num_interactions: ClassVar[int] = 3
     variation_names: ClassVar[tuple[str, ...]] = ("default",)
+    in_slice: ClassVar[bool] = False
+    """one of the seven tasks of the vertical slice (``--suite slice``)"""
+    paper: ClassVar[dict[str, float]] = {}
+    """set by ``register_task`` from the paper's table"""
+    rlbench: ClassVar[str] = ""
+    task_state_tensors: ClassVar[tuple[str, ...]] = ()
+    """per-env tensor attributes, (num_envs, ...), that ``evaluate`` reads besides the simulator's state and the
+    variation (e.g. which of three pegs is the target): saved by ``get_state_dict``, restored by ``set_state_dict``"""
+    FALLEN_Z = -0.05
+    """m: an object whose origin is this far below the table top has fallen off it (the episode has failed)"""
 
     def __init__(
         self,
@@ -107,7 +133,15 @@ class ManiLongEnv(BaseEnv):
 
     @classmethod
     def info(cls) -> TaskInfo:
-        return TaskInfo(cls.task_id, cls.level, cls.num_interactions, len(cls.variation_names), cls.variation_names)
+        return TaskInfo(
+            cls.task_id,
+            cls.level,
+            cls.num_interactions,
+            len(cls.variation_names),
+            cls.variation_names,
+            cls.rlbench,
+            dict(cls.paper),
+        )
 
     # ------------------------------------------------------------------ scene
     @property
@@ -178,7 +212,69 @@ class ManiLongEnv(BaseEnv):
 
     # ------------------------------------------------------------- interfaces
     def _get_obs_extra(self, info: dict):
-        return dict(tcp_pose=self.agent.tcp.pose.raw_pose, gripper_opening=self.agent.gripper_opening)
+        obs = dict(tcp_pose=self.agent.tcp.pose.raw_pose, gripper_opening=self.agent.gripper_opening)
+        if self.obs_mode_struct.state:
+            obs.update(self.task_observation())
+        return obs
+
+    def task_observation(self) -> dict[str, torch.Tensor]:
+        """The task's part of the ``state`` observation, as ManiSkill's tasks give it: the pose of every object
+        and fixture (``<name>_pose``), the root pose and joint positions of every other articulation, the
+        variation (one-hot: which target) and the task's own state tensors."""
+        obs = {}
+        for name, actor in sorted(self.scene.actors.items()):
+            if actor.px_body_type != "static":
+                obs[f"{name}_pose"] = actor.pose.raw_pose
+        for name, art in sorted(self.scene.articulations.items()):
+            if art is not self.agent.robot:
+                obs[f"{name}_pose"], obs[f"{name}_qpos"] = art.pose.raw_pose, art.get_qpos()
+        obs["variation"] = torch.nn.functional.one_hot(self.variation, len(self.variation_names)).float()
+        for name in self.task_state_tensors:
+            obs[name] = getattr(self, name).float().reshape(self.num_envs, -1)
+        return obs
+
+    def get_state_dict(self):
+        """ManiSkill's state (actors, articulations, controller) plus the task's (``task``: the variation and
+        ``task_state_tensors``), so that a state restored into another episode evaluates the same."""
+        state = super().get_state_dict()
+        task = {name: getattr(self, name).clone() for name in self.task_state_tensors}
+        state["task"] = dict(variation=self.variation.clone(), **task)
+        return state
+
+    def set_state_dict(self, state: dict, env_idx: torch.Tensor | None = None):
+        state = dict(state)
+        task = state.pop("task", {})
+        super().set_state_dict(state, env_idx)
+        rows = slice(None) if env_idx is None else env_idx
+        for name, value in task.items():
+            getattr(self, name)[rows] = value.to(self.device)[rows]
+
+    def get_info(self) -> dict:
+        info = super().get_info()
+        info.setdefault("fail", self.objects_fallen())
+        return info
+
+    def objects_fallen(self) -> torch.Tensor:
+        """Whether any dynamic object has fallen off the table, (num_envs,): irrecoverable for every task."""
+        fallen = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        for actor in self.scene.actors.values():
+            if actor.px_body_type == "dynamic":
+                fallen |= actor.pose.p[:, 2] < self.FALLEN_Z
+        return fallen
+
+    def compute_sparse_reward(self, obs, action, info: dict) -> torch.Tensor:
+        return info["success"].float() - info["fail"].float()
+
+    def compute_dense_reward(self, obs, action, info: dict) -> torch.Tensor:
+        """The task's stages: one per interaction completed, plus up to one for closing in on the next sub-goal
+        (1 - tanh(5 d), d in metres); success is worth ``num_interactions + 1``, a fall ``-1``."""
+        stages, distance = self.stage_progress()
+        reward = stages.float() + 1 - torch.tanh(5 * distance)
+        reward = torch.where(info["success"], float(self.num_interactions + 1), reward)
+        return torch.where(info["fail"], -1.0, reward)
+
+    def compute_normalized_dense_reward(self, obs, action, info: dict) -> torch.Tensor:
+        return self.compute_dense_reward(obs, action, info) / (self.num_interactions + 1)
 
     def planning_obstacles(self, env_index: int = 0) -> list[Box]:
         """Boxes for the motion planner (env ``env_index``): the table, plus the task's fixtures."""
@@ -199,6 +295,15 @@ class ManiLongEnv(BaseEnv):
 
     def task_state(self) -> dict[str, Any]:
         """What the scripted solver needs to know about env 0 (object poses, targets)."""
+        raise NotImplementedError
+
+    def near_misses(self) -> list[NearMiss]:
+        """The task's near-miss probes (see ``NearMiss``): at least one valid goal state and one near miss."""
+        raise NotImplementedError
+
+    def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Where every env is in the task, for the dense reward: (stages completed (num_envs,) float in
+        0..num_interactions, distance in metres (num_envs,) from the thing being moved to its next sub-goal)."""
         raise NotImplementedError
 
     # ------------------------------------------------------------ point clouds

@@ -215,3 +215,12 @@ def test_every_option_has_help_in_its_own_words(command, capsys, monkeypatch):
     assert options, "the help screen lists options"
     bare = sorted(flag for flag, words in options.items() if len(words.split()) < 2)
     assert not bare, f"manilong {' '.join(command)}: options without help: {bare}"
+
+
+def test_the_cli_suites_are_the_registrys():
+    from typing import get_args
+
+    from manilong_ms.cli import Suite
+    from manilong_ms.tasks.registry import SUITES
+
+    assert get_args(Suite) == SUITES

@@ -58,31 +58,12 @@ def test_variation_colours_the_target_jar(env):
         env.reset(seed=0, options=dict(variation=20))
 
 
-def test_success_detects_the_lid_on_the_target_jar(env):
-    u = env.unwrapped
-    for variation in (2, 3):
-        env.reset(seed=1, options=dict(variation=variation))
-        target, other = u.jars[variation % 2], u.jars[1 - variation % 2]
-        _put_lid(env, target)
-        assert u.evaluate()["success"].all(), "the lid on the target jar's neck must succeed"
-        hold = torch.cat([u.agent.robot.get_qpos()[0, :7], torch.ones(1)])
-        for _ in range(10):
-            _, _, _, _, info = env.step(hold)
-        assert info["success"].all(), "a lid on the jar must stay there"
-        _put_lid(env, target, dz=0.05)
-        assert not u.evaluate()["success"].any(), "a lid 5 cm above the rim must not succeed"
-        _put_lid(env, target, dx=0.07)
-        assert not u.evaluate()["success"].any(), "a lid 7 cm to the side (off the 5 x 5 cm volume) must not succeed"
-        _put_lid(env, other)
-        assert not u.evaluate()["success"].any(), "the other jar does not count"
-
-
 def test_a_held_lid_on_the_jar_does_not_count(env):
     u = env.unwrapped
     at_release = {}
 
     def record(label, collision):
-        if label == "release":
+        if label == "release_lid":
             at_release.update({k: bool(v[0]) for k, v in u.evaluate().items()})
 
     outcome = run_solver(env, 0, on_decision=record)

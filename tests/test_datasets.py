@@ -13,9 +13,10 @@ from manilong_ms.datasets import (
     check_dataset,
     episode_seed,
     generate,
-    slice_plan,
+    suite_plan,
 )
 from manilong_ms.demos import load_demo
+from manilong_ms.tasks import TASKS
 
 TASK = "ManiLong-OpenDrawer-v1"
 
@@ -34,13 +35,19 @@ def test_split_seeds_are_disjoint_by_construction():
         episode_seed("train", ATTEMPT_STRIDE)
 
 
-def test_slice_plan_is_the_papers_protocol():
-    plan = slice_plan()
+def test_suite_plans_follow_the_task_metadata():
+    plan = suite_plan("slice")
     train = {j.task: j.num_episodes for j in plan.jobs if j.split == "train"}
     oneshot = {j.task: j.num_episodes for j in plan.jobs if j.split == "oneshot"}
     assert train == {"ManiLong-CloseJar-v1": 100, "ManiLong-MeatOffGrill-v1": 100, "ManiLong-OpenDrawer-v1": 100}
     assert set(oneshot.values()) == {1} and "ManiLong-StackBlocks-v1" in oneshot and len(oneshot) == 4
     assert set(plan.eval_episodes) == set(oneshot)
+    sh = suite_plan("sh")
+    sh_tasks = {t for t, cls in TASKS.items() if cls.level == "SH"}
+    assert {j.task for j in sh.jobs if j.split == "train"} == sh_tasks == set(sh.eval_episodes)
+    assert {j.task for j in sh.jobs if j.split == "oneshot"} == sh_tasks
+    lh3 = suite_plan("lh-3")
+    assert not [j for j in lh3.jobs if j.split == "train"] and "ManiLong-StackBlocks-v1" in lh3.eval_episodes
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,9 @@ from mani_skill.utils.structs.pose import Pose
 
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.tasks.short_horizon.meat_off_grill import (
-    GRILL,
     GRILL_XY,
     GRILL_XY_RANGE,
     GRILL_YAW_RANGE,
-    VOLUME_CENTER,
-    VOLUME_HALF,
 )
 from manilong_ms.tasks.solver import run_solver
 
@@ -57,49 +54,6 @@ def test_success_is_false_at_reset_and_the_layout_stays_in_its_range(env):
         assert abs(yaw) <= GRILL_YAW_RANGE + 1e-6, yaw
         variations.add(int(u.variation[0]))
     assert variations == {0, 1}, "both meats should be sampled"
-
-
-def test_zero_actions_never_succeed_and_the_meats_stay_on_the_grate(env):
-    for variation in range(2):
-        env.reset(seed=variation, options=dict(variation=variation))
-        start = _meat_poses(env)
-        hold = env.unwrapped.agent.robot.get_qpos()[0, :8].clone()
-        hold[7] = 1.0
-        for _ in range(50):
-            _, _, _, _, info = env.step(hold)
-            assert not info["success"].any()
-        moved = torch.linalg.norm(_meat_poses(env)[:, :3] - start[:, :3], dim=-1)
-        assert moved.max() < 2e-3, f"the meats must rest on the grate, moved {moved.tolist()}"
-        assert (_meat_poses(env)[:, 2] > GRILL.height).all()
-
-
-def test_success_detects_the_chosen_meat_in_the_volume(env):
-    u = env.unwrapped
-    vx, vy = VOLUME_CENTER[0], VOLUME_CENTER[1]
-    for chosen in range(2):
-        shape = u.meat_shapes[chosen]
-        edge = vy + VOLUME_HALF[1] + shape.half_size[1]  # the meat just clear of the volume's +y side
-        env.reset(seed=3, options=dict(variation=chosen))
-        _place(env, chosen, vx, vy, shape.rest_height)
-        assert u.evaluate()["success"].all(), "the chosen meat lying in the volume must succeed"
-        _place(env, chosen, vx, edge - 0.01, shape.rest_height)
-        assert u.evaluate()["success"].all(), "overlapping the volume by 1 cm (centre outside) must succeed"
-        _place(env, chosen, vx, edge + 0.05, shape.rest_height)
-        assert not u.evaluate()["success"].any(), "5 cm beside the volume must not succeed"
-        _place(env, chosen, vx, vy, 2 * VOLUME_HALF[2] + shape.half_size[2] + 0.05)
-        assert not u.evaluate()["success"].any(), "5 cm above the volume must not succeed"
-        env.reset(seed=3, options=dict(variation=chosen))
-        other = 1 - chosen
-        _place(env, other, vx, vy, u.meat_shapes[other].rest_height)
-        assert not u.evaluate()["success"].any(), "the other meat does not count"
-
-
-def test_variation_option_sets_the_meat(env):
-    env.reset(seed=0, options=dict(variation=1))
-    assert int(env.unwrapped.variation[0]) == 1
-    assert env.unwrapped.task_state()["name"] == "steak"
-    with pytest.raises(ValueError, match="out of range"):
-        env.reset(seed=0, options=dict(variation=2))
 
 
 @pytest.mark.slow

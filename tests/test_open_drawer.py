@@ -46,34 +46,6 @@ def test_success_is_false_at_reset_and_the_chest_stays_in_its_range(env):
     assert variations == {0, 1, 2}, "all three drawers should be sampled"
 
 
-def test_zero_actions_never_succeed_and_leave_the_drawers_shut():
-    e = gym.make(TASK, control_mode="pd_joint_delta_pos", obs_mode="state_dict")
-    try:
-        for variation in range(3):
-            e.reset(seed=variation, options=dict(variation=variation))
-            for _ in range(50):
-                _, _, _, _, info = e.step(torch.zeros(e.action_space.shape))
-                assert not info["success"].any()
-            assert e.unwrapped.drawer_openings().abs().max() < 1e-3, "holding still must not move any drawer"
-    finally:
-        e.close()
-
-
-def test_success_detects_the_chosen_drawer_pulled_out(env):
-    u = env.unwrapped
-    for chosen in range(3):
-        env.reset(seed=3, options=dict(variation=chosen))
-        _open(env, chosen, 0.2)
-        assert u.evaluate()["success"].all(), "the chosen drawer 0.2 m out must succeed"
-        hold = torch.cat([u.agent.robot.get_qpos()[0, :7], torch.ones(1)])
-        _, _, _, _, info = env.step(hold)
-        assert info["success"].all(), "an opened drawer must stay open"
-        _open(env, chosen, 0.1)
-        assert not u.evaluate()["success"].any(), "0.1 m is not enough"
-        _open(env, (chosen + 1) % 3, 0.2)
-        assert not u.evaluate()["success"].any(), "another drawer does not count"
-
-
 def test_task_state_handle_is_on_the_chosen_drawer_and_moves_with_it(env):
     u = env.unwrapped
     env.reset(seed=5, options=dict(variation=1))

@@ -7,9 +7,9 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 
 import manilong_ms.tasks  # noqa: F401
-from manilong_ms.assets.drawer_chest import DRAWER_HEIGHT, DRAWER_WIDTH, drawer_center, leg_positions
+from manilong_ms.assets.drawer_chest import drawer_center, leg_positions
 from manilong_ms.tasks.base import ROBOT_BASE, TABLE_CENTER, TABLE_HALF_SIZE
-from manilong_ms.tasks.long_horizon.put_item_in_drawer import (
+from manilong_ms.tasks.drawer_scene import (
     CHEST_BEARING,
     CHEST_BEARING_RANGE,
     CHEST_DISTANCE,
@@ -18,11 +18,9 @@ from manilong_ms.tasks.long_horizon.put_item_in_drawer import (
     CHEST_TURN,
     CHEST_TURN_RANGE,
     CUBE_HALF,
-    CUBE_MASS,
     TOP_ITEM_XY,
     drawer_floor,
 )
-from manilong_ms.tasks.registry import get_task
 
 TASK = "ManiLong-PutItemInDrawer-v1"
 
@@ -69,13 +67,6 @@ def on_floor(drawer: int, y: float = 0.05) -> list[float]:
     return [0.0, y, drawer_floor(drawer) + CUBE_HALF - float(drawer_center(drawer)[2])]
 
 
-def test_task_info_and_cube():
-    info = get_task(TASK).info()
-    assert (info.level, info.num_interactions, info.num_variations) == ("LH-1", 6, 3)
-    assert info.variation_names == ("bottom", "middle", "top")
-    assert (CUBE_HALF, CUBE_MASS) == (0.02, 0.064)
-
-
 def test_reset_layout_is_in_range_on_the_table_and_never_successful(env):
     u = env.unwrapped
     variations = set()
@@ -101,51 +92,6 @@ def test_reset_layout_is_in_range_on_the_table_and_never_successful(env):
         assert not u.item_in_drawers().any()
         variations.add(int(u.variation[0]))
     assert variations == {0, 1, 2}, "all three drawers should be sampled"
-
-
-def test_holding_still_never_succeeds_and_the_cube_stays_on_top():
-    e = gym.make(TASK, control_mode="pd_joint_delta_pos", obs_mode="none")
-    try:
-        for variation in range(3):
-            e.reset(seed=variation, options=dict(variation=variation))
-            start = e.unwrapped.item.pose.p.clone()
-            for _ in range(50):
-                _, _, _, _, info = e.step(torch.zeros(e.action_space.shape))
-                assert not info["success"].any()
-            assert torch.linalg.norm(e.unwrapped.item.pose.p - start) < 2e-3, "the cube must rest on the top"
-            assert e.unwrapped.drawer_openings().abs().max() < 1e-3
-    finally:
-        e.close()
-
-
-@pytest.mark.parametrize("chosen", [0, 1, 2])
-def test_success_is_the_cube_inside_the_chosen_drawer(env, chosen):
-    u = env.unwrapped
-    env.reset(seed=3, options=dict(variation=chosen))
-    drawer = u.drawers[chosen]
-    open_drawer(env, chosen, 0.2)
-    place_item(env, drawer, on_floor(chosen))
-    assert u.evaluate()["success"].all(), "a cube on the chosen drawer's floor must succeed"
-    hold = torch.cat([u.agent.robot.get_qpos()[0, :7], torch.ones(1)])
-    for _ in range(10):
-        _, _, _, _, info = env.step(hold)
-    assert info["success"].all(), "a cube resting in the drawer stays a success"
-
-    place_item(env, drawer, on_floor(chosen, y=-0.12))  # deep inside, under the chest's shell
-    assert u.evaluate()["success"].all()
-    rim = DRAWER_HEIGHT / 2
-    place_item(env, drawer, [0.0, 0.05, rim + CUBE_HALF + 0.05])
-    assert not u.evaluate()["success"].any(), "5 cm above the drawer's rim is not inside"
-    place_item(env, drawer, [DRAWER_WIDTH / 2 + CUBE_HALF + 0.05, 0.05, on_floor(chosen)[2]])
-    assert not u.evaluate()["success"].any(), "5 cm beside the drawer is not inside"
-    place_item(env, drawer, [0.0, 0.05 + 0.2 + 0.05, on_floor(chosen)[2]])
-    assert not u.evaluate()["success"].any(), "in front of the drawer's front wall is not inside"
-
-    other = (chosen + 1) % 3
-    open_drawer(env, other, 0.2)
-    place_item(env, u.drawers[other], on_floor(other))
-    assert not u.evaluate()["success"].any(), "another drawer does not count"
-    assert bool(u.evaluate()["item_in_drawer"][0, other])
 
 
 def test_task_state_has_the_cube_and_the_chosen_handle(env):

@@ -47,7 +47,7 @@ def _merged(*runs) -> list[dict]:
     return merge_runs([_results(r) for r in runs])
 
 
-def test_report_renders_a_table_with_ranks_and_the_paper_column(tmp_path):
+def test_report_renders_a_table_with_ranks_and_the_papers_columns(tmp_path):
     tasks = [LH, SH]
     a = _fake_run(tmp_path, "manilong", {tasks[0]: [True, False], tasks[1]: [True, True]})
     b = _fake_run(tmp_path, "replay", {tasks[0]: [False, False], tasks[1]: [True, False]})
@@ -57,10 +57,16 @@ def test_report_renders_a_table_with_ranks_and_the_paper_column(tmp_path):
     stored = json.loads((c / "results.json").read_text())
     (c / "results.json").write_text(json.dumps(dict(stored, simulator="ManiSkill3 / SAPIEN physx_cuda")))
     assert "physx_cpu; ManiSkill3 / SAPIEN physx_cuda (runs on different simulators" in render([a, c], tmp_path / "r2")
-    assert "| task | level | manilong | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
-    assert "| ManiLong-StackBlocks-v1 | LH-3 | 50.0 ± 50.0 | 0.0 ± 0.0 | 100.0 ± 0.0 | 8.0 |" in text
-    assert "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | 100.0 ± 0.0 | 100.0 |" in text
-    assert "| **average rank** | | 1.00 | 2.00 | - | |" in text, "the privileged oracle is not ranked"
+    papers = "paper ManiLong-Shot | paper IMOP | paper RVT2 | paper 3DDA | paper ARP"
+    assert f"| task | level | manilong | replay | oracle (privileged) | {papers} |" in text
+    # the paper's row of each task (paper_results.csv), every model
+    row = "| ManiLong-StackBlocks-v1 | LH-3 | 50.0 ± 50.0 | 0.0 ± 0.0 | 100.0 ± 0.0 | 8.0 | 1.3 | 0.0 | 0.0 | 0.0 |"
+    assert row in text
+    row = "| ManiLong-OpenDrawer-v1 | SH | 100.0 ± 0.0 | 50.0 ± 50.0 | 100.0 ± 0.0 |"
+    assert row + " 100.0 | 100.0 | 74.0 | 89.6 | 92.8 |" in text
+    # the paper's means over the same tasks as ours (one SH task here)
+    assert "| **sh mean** | | 100.0 | 50.0 | 100.0 | 100.0 | 100.0 | 74.0 | 89.6 | 92.8 |" in text
+    assert "| **average rank** | | 1.00 | 2.00 | - | - | - | - | - | - |" in text, "the privileged oracle is not ranked"
     assert "| ManiLong-StackBlocks-v1 | 12 | 1.50 (0/2) | 0.00 (0/2) | 3.00 (0/2) |" in text
     for plot in ("success.png", "interactions.png"):
         assert (tmp_path / "report" / plot).stat().st_size > 1000
@@ -93,12 +99,13 @@ def test_report_states_the_protocol_and_the_interactions_table_in_words(tmp_path
 def test_report_has_mean_rows_only_for_the_levels_run(tmp_path):
     lh_only = render([_fake_run(tmp_path / "lh", "replay", {LH: [True, False]})], tmp_path / "r1")
     assert "| **sh mean**" not in lh_only
-    assert "| **lh mean** | | 50.0 | 30.2 |" in lh_only and "| LH-3 mean | | 50.0 | |" in lh_only
+    assert "| **lh mean** | | 50.0 | 8.0 | 1.3 | 0.0 | 0.0 | 0.0 |" in lh_only
+    assert "| LH-3 mean | | 50.0 | - | - | - | - | - |" in lh_only
     sh_only = render([_fake_run(tmp_path / "sh", "replay", {SH: [True, True]})], tmp_path / "r2")
-    assert "| **sh mean** | | 100.0 | 90.4 |" in sh_only
+    assert "| **sh mean** | | 100.0 | 100.0 | 100.0 | 74.0 | 89.6 | 92.8 |" in sh_only
     assert "lh mean" not in sh_only and "LH-" not in sh_only
     both = render([_fake_run(tmp_path / "both", "replay", {SH: [True, True], LH: [False, False]})], tmp_path / "r3")
-    assert "| **sh mean** | | 100.0 | 90.4 |" in both and "| **lh mean** | | 0.0 | 30.2 |" in both
+    assert "| **sh mean** | | 100.0 | 100.0 |" in both and "| **lh mean** | | 0.0 | 8.0 |" in both
 
 
 def test_one_interaction_count_plots_a_histogram_of_the_episodes(tmp_path):

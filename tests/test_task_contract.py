@@ -1,4 +1,5 @@
-"""What every registered task promises, checked the same way for all of them."""
+"""What every registered task promises, checked the same way for all of them (a task's own test file checks only
+what is particular to it: its layout ranges, its geometry)."""
 
 import gymnasium as gym
 import pytest
@@ -6,12 +7,24 @@ import torch
 
 from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.tasks import TASKS
+from manilong_ms.tasks.base import ManiLongEnv
+from manilong_ms.tasks.registry import register_task
 from manilong_ms.tasks.solver import run_solver
+
+RESET_SEEDS = 20
 
 
 def _flat_state(env) -> torch.Tensor:
     state = env.unwrapped.get_state_dict()
-    return torch.cat([v.flatten() for group in state.values() for _, v in sorted(group.items())])
+    return torch.cat([v.flatten().float() for group in state.values() for _, v in sorted(group.items())])
+
+
+def _movable_coordinates(env) -> torch.Tensor:
+    """Positions of the dynamic objects and joint positions of the articulations that are not the robot's."""
+    u = env.unwrapped
+    parts = [a.pose.p.flatten() for a in u.scene.actors.values() if a.px_body_type == "dynamic"]
+    parts += [art.get_qpos().flatten() for art in u.scene.articulations.values() if art is not u.agent.robot]
+    return torch.cat(parts)
 
 
 @pytest.fixture(scope="module", params=sorted(TASKS))
@@ -21,30 +34,60 @@ def env(request):
     e.close()
 
 
-def test_same_seed_same_initial_state_and_different_seeds_differ(env):
+def test_success_is_false_at_reset_and_seeds_reproduce(env):
+    u = env.unwrapped
+    sampled = set()
+    for seed in range(RESET_SEEDS):
+        env.reset(seed=seed)
+        assert not u.evaluate()["success"].any(), f"success at reset with seed {seed}"
+        sampled.add(int(u.variation[0]))
+    assert len(sampled) > 1 or len(u.variation_names) == 1, "the seed should sample the variation"
     env.reset(seed=7)
-    a, va = _flat_state(env), int(env.unwrapped.variation[0])
+    a, va = _flat_state(env), int(u.variation[0])
     env.reset(seed=8)
     c = _flat_state(env)
     env.reset(seed=7)
-    b, vb = _flat_state(env), int(env.unwrapped.variation[0])
-    assert torch.equal(a, b) and va == vb
+    assert torch.equal(a, _flat_state(env)) and va == int(u.variation[0])
     assert not torch.allclose(a, c)
 
 
-def test_holding_still_never_succeeds(env):
+def test_every_variation_is_reachable_and_honoured(env):
+    u = env.unwrapped
+    for v in range(len(u.variation_names)):
+        env.reset(seed=v, options=dict(variation=v))
+        assert int(u.variation[0]) == v
+        assert not u.evaluate()["success"].any(), f"success at reset in variation {v}"
+    with pytest.raises(ValueError, match="out of range"):
+        env.reset(seed=0, options=dict(variation=len(u.variation_names)))
+
+
+def test_holding_still_never_succeeds_and_nothing_drifts(env):
     env.reset(seed=0)
+    start = _movable_coordinates(env)
     hold = env.unwrapped.agent.robot.get_qpos()[0, :8].clone()
     hold[7] = 1.0  # arm targets where it stands, gripper open
     for _ in range(50):
         _, _, _, _, info = env.step(hold)
         assert not info["success"].any()
+    drift = (_movable_coordinates(env) - start).abs().max()
+    assert drift < 2e-3, f"an object or joint drifted {1000 * drift:.1f} mm while the robot held still"
 
 
-def test_metadata_matches_the_papers_levels(env):
-    info = env.unwrapped.info()
-    expected = {"SH": 3, "LH-1": 6, "LH-2": 9, "LH-3": 12}
-    assert info.num_interactions == expected[info.level] and info.num_variations >= 1
+def test_near_misses_read_as_declared(env):
+    """Each task's table of state edits: valid goal states succeed, near misses (2-3 cm off, the wrong target,
+    a distractor, tilted, upside down, a joint short of its threshold) do not."""
+    u = env.unwrapped
+    env.reset(seed=0)
+    probes = u.near_misses()
+    assert {p.success for p in probes} == {True, False}, "declare valid goal states and near misses"
+    wrong = []
+    for seed in (0, 1):
+        for probe in probes:
+            env.reset(seed=seed)
+            probe.edit(u)
+            if bool(u.evaluate()["success"][0]) != probe.success:
+                wrong.append(f"{probe.name} (seed {seed}): expected success={probe.success}")
+    assert not wrong, "; ".join(wrong)
 
 
 @pytest.mark.slow
@@ -69,3 +112,23 @@ def test_the_solver_solves_a_seed_and_reproduces_its_episode(env):
     assert abs(first.steps - again.steps) <= 5
     torch.testing.assert_close(a, b, atol=1e-2, rtol=0)
     assert (a - start).abs().max() > 0.03
+
+
+@pytest.mark.parametrize(
+    "level, interactions, variations, problem",
+    [
+        ("LH-4", 3, ("a",), "not one of"),
+        ("SH", 6, ("a",), "SH tasks have 3 interactions"),
+        ("SH", 3, ("a", "a"), "distinct"),
+    ],
+)
+def test_registration_refuses_inconsistent_metadata(level, interactions, variations, problem):
+    cls = type("Bad", (ManiLongEnv,), dict(level=level, num_interactions=interactions, variation_names=variations))
+    with pytest.raises(ValueError, match=problem):
+        register_task("ManiLong-Bad-v1", max_episode_steps=10)(cls)
+
+
+def test_registration_checks_the_papers_row():
+    cls = type("Wrong", (ManiLongEnv,), dict(level="LH-1", num_interactions=6, variation_names=("a",)))
+    with pytest.raises(ValueError, match="the paper has it at SH with 3 interactions"):
+        register_task("ManiLong-TurnTap-v9", max_episode_steps=10)(cls)

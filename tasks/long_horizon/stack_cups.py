@@ -22,9 +22,10 @@ from manilong_ms.assets.cups import (
     wall_radius,
 )
 from manilong_ms.assets.primitives import set_color
-from manilong_ms.tasks.base import ManiLongEnv, np_pose
+from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps
+from manilong_ms.tasks.skills import approach_and_grasp, lift, place_held, release_and_retreat
 
 NUM_CUPS = 3
 SPAWN_LOW, SPAWN_HIGH = (-0.15, -0.25), (0.10, 0.25)
@@ -64,6 +65,7 @@ class StackCupsEnv(ManiLongEnv):
 
     level = "LH-1"
     num_interactions = 6
+    in_slice = True
     variation_names = COLOR_NAMES
 
     def _load_task(self, options: dict):
@@ -111,6 +113,65 @@ class StackCupsEnv(ManiLongEnv):
             grasped = self.agent.grasped(self.cups).any(-1)
         return dict(success=both & ~grasped, num_nested=nested.sum(-1))
 
+    def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """3 per cup (1 and 3) nested in cup 2 and not held, plus, for the next one: 0 before a cup off the stack
+        is grasped (distance: the TCP to the nearest such cup's rim, where it is pinched), 1 one held (its base
+        to its nest, ``NEST_STEP`` above the last), 2 held in the cylinder or within 3 cm of the nest
+        horizontally and above it; 6 success (0), 5 at most otherwise."""
+        grasped = self.agent.grasped(self.cups)
+        held = grasped[:, [0, 2]]
+        nested = self.cups_in_base()
+        placed = nested & ~held
+        n = placed.sum(-1)
+        success = nested.all(-1) & ~grasped.any(-1)
+        p = torch.stack([c.pose.p for c in self.stacked_cups], 1)
+        carrying = held.any(-1)
+        carried = p.gather(1, held.float().argmax(-1)[:, None, None].expand(-1, 1, 3))[:, 0]
+        nest = self.base_cup.pose.p.clone()
+        nest[:, 2] = nest[:, 2] + NEST_STEP * (n + 1)
+        to_nest = torch.linalg.norm(carried - nest, dim=-1)
+        over = (torch.linalg.norm(carried[:, :2] - nest[:, :2], dim=-1) < 0.03) & (carried[:, 2] > nest[:, 2] - 0.01)
+        at_nest = carrying & ((nested & held).any(-1) | over)
+        rel = self.agent.tcp.pose.p[:, None] - p
+        rim = torch.linalg.norm(rel[..., :2], dim=-1) - wall_radius(CUP_HEIGHT - GRASP_DEPTH)
+        reach = torch.hypot(rim, rel[..., 2] - (CUP_HEIGHT - GRASP_DEPTH)).masked_fill(placed, torch.inf)
+        to_next = reach.min(-1).values.nan_to_num(posinf=0.0)  # 0 once both are placed
+        stage = 3 * n + torch.where(carrying, torch.where(at_nest, 2, 1), 0)
+        stages = torch.where(success, 6.0, stage.clamp(max=5).float())
+        return stages, torch.where(success, 0.0, torch.where(carrying, to_nest, to_next))
+
+    def near_misses(self) -> list[NearMiss]:
+        """Cups 1 and 3 nested in cup 2 (True); only cup 1 nested; cup 3 hovering upright in cup 1 with its base
+        2.5 cm above the cylinder's top; cup 3 wedged in cup 1's mouth tilted 40 degrees (its base's high edge
+        against cup 1's inner wall, its wall on cup 1's rim, its lowest point 1.1 cm above the cylinder); cups 2
+        and 3 nested in cup 1 instead (False). Each edit reads env 0's layout when it is made."""
+        tilt = math.radians(40)
+        upright, tilted = (1.0, 0.0, 0.0, 0.0), (math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0)
+
+        def nest(base: int, placed: dict[int, tuple[float, float, tuple]]):
+            """Each cup k of ``placed`` (k: (dx, height, quaternion)) of env 0 ``dx`` along x off cup ``base``'s
+            axis, that high above its base, turned by the quaternion."""
+
+            def edit(env: StackCupsEnv) -> None:
+                x, y, z = env.cups[base].pose.p[0].tolist()
+                for k, (dx, dz, q) in placed.items():
+                    raw = env.cups[k].pose.raw_pose.clone()
+                    raw[0] = torch.tensor([x + dx, y, z + dz, *q])
+                    env.cups[k].set_pose(Pose.create(raw))
+
+            return edit
+
+        first, second = (0.0, NEST_STEP, upright), (0.0, 2 * NEST_STEP, upright)
+        hover = (0.0, SUCCESS_Z[1] + 0.025, upright)  # cup 3's base 2.5 cm above the cylinder's top
+        wedged = (-0.021, 0.139, tilted)  # leaning to +x: the base's -x edge and the +x wall touch cup 1
+        return [
+            NearMiss("cups_1_and_3_nested_in_cup_2", nest(1, {0: first, 2: second}), True),
+            NearMiss("only_cup_1_nested", nest(1, {0: first}), False),
+            NearMiss("cup_3_hovering_2.5cm_above_the_cylinder", nest(1, {0: first, 2: hover}), False),
+            NearMiss("cup_3_stuck_tilted_40deg_in_cup_1", nest(1, {0: first, 2: wedged}), False),
+            NearMiss("cups_2_and_3_nested_in_cup_1", nest(0, {1: first, 2: second}), False),
+        ]
+
     def planning_obstacles(self, env_index: int = 0) -> list[Box]:
         half = (CUP_TOP_RADIUS, CUP_TOP_RADIUS, CUP_HEIGHT / 2)
         boxes = [Box(c.name, half, np_pose(c, env_index) * sapien.Pose(p=[0, 0, CUP_HEIGHT / 2])) for c in self.cups]
@@ -152,15 +213,10 @@ def solve_stack_cups(env: StackCupsEnv, ex) -> None:
         )
         # carry the cup with its base above the highest rim so far
         transit_z = base.p[2] + CUP_HEIGHT + NEST_STEP * (level - 1) + LIFT_CLEARANCE + CUP_HEIGHT - GRASP_DEPTH
-        name = env.cups[k].name
-        ex.move(top_down_grasps([*grasp[:2], grasp[2] + GRASP_DEPTH + ABOVE_RIM], yaw), label=f"above_cup_{k + 1}")
-        ex.move(top_down_grasps(grasp, yaw), linear=True, collision=False, label=f"grasp_{k + 1}")
-        ex.close_gripper(label=f"close_{k + 1}")
-        ex.move(top_down_grasps([*grasp[:2], transit_z], yaw), linear=True, collision=False, label=f"lift_{k + 1}")
-        # put the carried cup's base, not the TCP, over cup 2's axis
-        in_hand = env.task_state()["cups"][k].p - env.agent.tcp.pose.p[0].cpu().numpy()
-        target = np.array([*base.p[:2], base.p[2] + NEST_STEP * level + RELEASE_DROP]) - in_hand
-        ex.move(top_down_grasps([*target[:2], transit_z], yaw), ignore=(name,), label=f"above_cup_2_{level}")
-        ex.move(top_down_grasps(target, yaw), linear=True, collision=False, label=f"lower_{k + 1}")
-        ex.open_gripper(label=f"release_{k + 1}")
-        ex.move(top_down_grasps([*target[:2], transit_z], yaw), linear=True, collision=False, label=f"retreat_{k + 1}")
+        approach = top_down_grasps([*grasp[:2], grasp[2] + GRASP_DEPTH + ABOVE_RIM], yaw)
+        approach_and_grasp(ex, top_down_grasps(grasp, yaw), approach, f"cup_{k + 1}")
+        lift(ex, top_down_grasps([*grasp[:2], transit_z], yaw), f"cup_{k + 1}")
+        # the carried cup's base, not the TCP, over cup 2's axis
+        target = [*base.p[:2], base.p[2] + NEST_STEP * level + RELEASE_DROP]
+        tcp = place_held(ex, env.cups[k], target, yaw, transit_z, f"cup_2_{level}")
+        release_and_retreat(ex, [0.0, 0.0, transit_z - tcp[2]], f"cup_{k + 1}", release=False)

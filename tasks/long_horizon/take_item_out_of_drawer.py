@@ -8,7 +8,8 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.assets.drawer_chest import drawer_center
-from manilong_ms.tasks.long_horizon.put_item_in_drawer import (
+from manilong_ms.tasks.base import NearMiss
+from manilong_ms.tasks.drawer_scene import (
     CHEST_TOP,
     CUBE_HALF,
     TOP_ITEM_XY,
@@ -80,6 +81,41 @@ class TakeItemOutOfDrawerEnv(DrawerItemEnv):
 
     def evaluate(self):
         return dict(success=self.item_on_top(), item_in_drawer=self.item_in_drawers())
+
+    def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The drawer holding the cube opened (stages 0..3, OpenDrawer's, to 0.10 m; done too once the cube is
+        out of it), then the cube onto the chest top (3..6), its target where the solver puts it."""
+        on_top = self.item_on_top()
+        out = ~self.item_in_drawers().gather(1, self.variation[:, None])[:, 0]
+        local = torch.tensor([*TOP_ITEM_XY, CHEST_TOP + CUBE_HALF], device=on_top.device).expand(len(on_top), -1)
+        return self._drawer_then_item_progress(chest_to_world(self.chest.pose, local), on_top, on_top, opened=out)
+
+    def near_misses(self) -> list[NearMiss]:
+        """With the cube's drawer out 0.2 m: the cube on the chest top where the solver puts it or in the middle
+        (True); on the top 2.5 cm behind the success box, 2.5 cm above it, or still in the opened drawer
+        (False). Each edit reads env 0's chosen drawer when it is made."""
+        top = CHEST_TOP + CUBE_HALF
+        cx, cy, cz = SUCCESS_CENTER
+
+        def put(local):
+            """Env 0's chosen drawer out 0.2 m, its cube at ``local`` in the chest frame (or ``local(drawer)``)."""
+
+            def edit(env: TakeItemOutOfDrawerEnv) -> None:
+                k = int(env.variation[0])
+                env._put_item({k: 0.2}, local(k) if callable(local) else local)
+
+            return edit
+
+        def in_drawer(k: int):  # where the cube lay at reset, carried out with the drawer
+            return (0.0, drawer_center(k, 0.2)[1] + ITEM_IN_DRAWER_Y, drawer_floor(k) + CUBE_HALF)
+
+        return [
+            NearMiss("cube_on_the_top_where_the_solver_puts_it", put((*TOP_ITEM_XY, top)), True),
+            NearMiss("cube_in_the_middle_of_the_top", put((cx, cy, top)), True),
+            NearMiss("cube_on_the_top_2.5cm_behind_the_box", put((cx, cy - SUCCESS_HALF[1] - 0.025, top)), False),
+            NearMiss("cube_2.5cm_above_the_box", put((cx, cy, cz + SUCCESS_HALF[2] + 0.025)), False),
+            NearMiss("cube_still_in_the_opened_drawer", put(in_drawer), False),
+        ]
 
 
 @register_solver("ManiLong-TakeItemOutOfDrawer-v1")

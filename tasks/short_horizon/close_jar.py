@@ -21,9 +21,10 @@ from manilong_ms.assets.jar import (
     lid_sample_points,
 )
 from manilong_ms.assets.primitives import set_color
-from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, np_pose
+from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, NearMiss, np_pose
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps, yaw_quat
+from manilong_ms.tasks.skills import aim_held, carry, lift, release_and_retreat, top_down_grasp
 
 NUM_JARS = 2
 JAR_SPAWN_LOW, JAR_SPAWN_HIGH = (-0.121, -0.230), (0.121, 0.052)  # RLBench's spawn boundary, less a jar radius
@@ -64,6 +65,7 @@ class CloseJarEnv(ManiLongEnv):
 
     level = "SH"
     num_interactions = 3
+    in_slice = True
     variation_names = COLOR_NAMES
 
     def _load_task(self, options: dict):
@@ -114,6 +116,54 @@ class CloseJarEnv(ManiLongEnv):
             grasped = self.agent.is_grasping(self.lid)
         return dict(success=on_jar & ~grasped, lid_on_jar=on_jar)
 
+    def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """0 before the lid is grasped (distance: the TCP to the lid's centre), 1 grasped (the lid to its place
+        on the target jar's neck), 2 grasped and on the jar or within 3 cm of that place, 3 success (0)."""
+        on_jar = self.lid_on_target()
+        grasped = self.agent.is_grasping(self.lid)
+        lid = self.lid.pose.p
+        place = self.target_jar_pose().p + torch.tensor([0.0, 0.0, JAR_HEIGHT + LID_HALF_HEIGHT], device=lid.device)
+        to_place = torch.linalg.norm(lid - place, dim=-1)
+        to_lid = torch.linalg.norm(self.agent.tcp.pose.p - lid, dim=-1)
+        success = on_jar & ~grasped
+        at_jar = grasped & (on_jar | (to_place < 0.03))
+        stages = torch.where(success, 3.0, torch.where(at_jar, 2.0, torch.where(grasped, 1.0, 0.0)))
+        return stages, torch.where(success, 0.0, torch.where(grasped, to_place, to_lid))
+
+    def near_misses(self) -> list[NearMiss]:
+        """The lid on the target jar's neck (turned or not); 2.5 cm beside or above the success volume (its edge
+        that far from the volume's); on the other jar; tilted 40 degrees and sliding off the target jar's rim
+        (its underside on the neck's outer edge, its centre 6.5 cm off the axis). Each edit reads env 0's
+        layout when it is made."""
+        neck_z = JAR_HEIGHT + LID_HALF_HEIGHT
+        beside = SUCCESS_HALF[0] + LID_RADIUS + 0.025
+        tilt = math.radians(40)
+
+        def put_lid(other: bool = False, x: float = 0.0, z: float = neck_z, q=(1.0, 0.0, 0.0, 0.0)):
+            """Puts the lid of env 0 at (x, 0, z) in the target (or the other) jar's frame, turned by ``q`` in it."""
+
+            def edit(env: CloseJarEnv) -> None:
+                jar = env.jars[(int(env.variation[0]) + int(other)) % NUM_JARS]
+                world = Pose.create(jar.pose.raw_pose[:1]) * sapien.Pose(p=[x, 0.0, z], q=list(q))
+                raw = env.lid.pose.raw_pose.clone()
+                raw[0] = world.raw_pose[0]
+                env.lid.set_pose(Pose.create(raw))
+
+            return edit
+
+        return [
+            NearMiss("lid_on_the_target_jar", put_lid(), True),
+            NearMiss("lid_on_the_target_jar_turned_90deg", put_lid(q=(0.5**0.5, 0.0, 0.0, 0.5**0.5)), True),
+            NearMiss("lid_2.5cm_beside_the_volume", put_lid(x=beside), False),
+            NearMiss("lid_2.5cm_above_the_volume", put_lid(z=SUCCESS_Z[1] + 0.025 + LID_HALF_HEIGHT), False),
+            NearMiss("lid_on_the_other_jar", put_lid(other=True), False),
+            NearMiss(
+                "lid_tilted_40deg_sliding_off_the_target_rim",
+                put_lid(x=0.065, z=0.097, q=(math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0)),
+                False,
+            ),
+        ]
+
     def planning_obstacles(self, env_index: int = 0) -> list[Box]:
         jar_half = (JAR_RADIUS, JAR_RADIUS, JAR_HEIGHT / 2)
         boxes = [
@@ -137,17 +187,10 @@ def solve_close_jar(env: CloseJarEnv, ex) -> None:
     # fingers closing along the line from the robot base: the hand's long side points at the base
     dx, dy = lid.p[:2] - ROBOT_BASE.p[:2]
     yaw = math.atan2(dy, dx) + math.pi / 2
-    grasp = [*lid.p[:2], lid.p[2] + GRASP_DZ]
-    ex.move(top_down_grasps([*lid.p[:2], TRANSIT_Z], yaw), label="above_lid")
-    ex.move(top_down_grasps(grasp, yaw), linear=True, collision=False, label="grasp_lid")
-    ex.close_gripper(label="close")
-    ex.move(top_down_grasps([*lid.p[:2], TRANSIT_Z], yaw), linear=True, collision=False, label="lift")
-    # place the lid, not the TCP, on the jar: correct for where the lid sits between the fingers
-    in_hand = env.task_state()["lid"].p - env.agent.tcp.pose.p[0].cpu().numpy()
-    target = jar.p + [0.0, 0.0, JAR_HEIGHT + LID_HALF_HEIGHT + PLACE_CLEARANCE] - in_hand
-    ex.move(top_down_grasps([*target[:2], TRANSIT_Z], yaw), ignore=(env.lid.name,), label="above_jar")
+    top_down_grasp(ex, [*lid.p[:2], lid.p[2] + GRASP_DZ], yaw, TRANSIT_Z, "lid")
+    lift(ex, top_down_grasps([*lid.p[:2], TRANSIT_Z], yaw), "lid")
+    target = aim_held(ex, env.lid, jar.p + [0.0, 0.0, JAR_HEIGHT + LID_HALF_HEIGHT + PLACE_CLEARANCE])
+    carry(ex, env.lid, top_down_grasps([*target[:2], TRANSIT_Z], yaw), "jar")
     ex.move(top_down_grasps(target, yaw), linear=True, collision=False, label="lower")
-    twisted = yaw + math.pi / 2
-    ex.move(top_down_grasps(target, twisted), linear=True, collision=False, label="twist")
-    ex.open_gripper(label="release")
-    ex.move(top_down_grasps([*target[:2], TRANSIT_Z], twisted), linear=True, collision=False, label="retreat")
+    ex.move(top_down_grasps(target, yaw + math.pi / 2), linear=True, collision=False, label="twist")
+    release_and_retreat(ex, [0.0, 0.0, TRANSIT_Z - target[2]], "lid")

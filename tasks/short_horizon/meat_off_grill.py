@@ -19,9 +19,10 @@ from manilong_ms.assets.grill import (
     chicken_shape,
     steak_shape,
 )
-from manilong_ms.tasks.base import ManiLongEnv, np_pose
+from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import top_down_grasps, yaw_of, yaw_quat
+from manilong_ms.tasks.skills import carry, lift, top_down_grasp
 
 MEATS = ("chicken", "steak")
 GRILL = GrillParams(height=0.22)
@@ -71,6 +72,7 @@ class MeatOffGrillEnv(ManiLongEnv):
 
     level = "SH"
     num_interactions = 3
+    in_slice = True
     variation_names = MEATS
 
     def _load_task(self, options: dict):
@@ -115,6 +117,58 @@ class MeatOffGrillEnv(ManiLongEnv):
             grasped = self.agent.grasped(self.meats).any(-1)
         return dict(success=in_volume & ~grasped, meat_in_volume=in_volume)
 
+    def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """0 before the chosen meat is grasped (distance: the TCP to the meat's origin), 1 grasped (the meat to
+        where it lies flat in the middle of the volume), 2 grasped and in the volume or within 3 cm of that spot
+        horizontally, 3 success (0)."""
+        k = self.variation[:, None]
+        in_volume = self.meats_in_volume().gather(1, k)[:, 0]
+        grasped_any = self.agent.grasped(self.meats)
+        grasped = grasped_any.gather(1, k)[:, 0]
+        meat = torch.stack([m.pose.p for m in self.meats], 1).gather(1, k[..., None].expand(-1, -1, 3))[:, 0]
+        rest = torch.tensor([s.rest_height for s in self.meat_shapes], device=meat.device)[self.variation]
+        local = torch.tensor([VOLUME_CENTER[0], VOLUME_CENTER[1], 0.0], device=meat.device).expand_as(meat)
+        spot = self.grill.pose.p + quaternion_apply(self.grill.pose.q, local)
+        spot[:, 2] = spot[:, 2] + rest
+        to_spot = torch.linalg.norm(meat - spot, dim=-1)
+        to_meat = torch.linalg.norm(self.agent.tcp.pose.p - meat, dim=-1)
+        success = in_volume & ~grasped_any.any(-1)
+        at_volume = grasped & (in_volume | (torch.linalg.norm(meat[:, :2] - spot[:, :2], dim=-1) < 0.03))
+        stages = torch.where(success, 3.0, torch.where(at_volume, 2.0, torch.where(grasped, 1.0, 0.0)))
+        return stages, torch.where(success, 0.0, torch.where(grasped, to_spot, to_meat))
+
+    def near_misses(self) -> list[NearMiss]:
+        """The chosen meat lying flat in the volume, or overlapping its side by 1 cm (its centre outside); 2.5 cm
+        beside or above it (the meat's edge that far from the volume's); the other meat in the volume instead.
+        Each edit reads env 0's layout when it is made."""
+        vx, vy = VOLUME_CENTER[:2]
+
+        def lay(other: bool = False, beside: float | None = None, above: float | None = None):
+            """Lays the chosen (or the other) meat of env 0 flat at (vx, vy) of the grill frame, turned as the grill;
+            with ``beside``, its -y side that far beyond the volume's +y side, with ``above`` its underside that
+            far above the volume's top."""
+
+            def edit(env: MeatOffGrillEnv) -> None:
+                k = (int(env.variation[0]) + int(other)) % len(MEATS)
+                shape = env.meat_shapes[k]
+                side, under = shape.center[1] - shape.half_size[1], shape.center[2] - shape.half_size[2]  # -y, -z
+                y = vy if beside is None else vy + VOLUME_HALF[1] + beside - side
+                z = shape.rest_height if above is None else 2 * VOLUME_HALF[2] + above - under
+                world = Pose.create(env.grill.pose.raw_pose[:1]) * sapien.Pose(p=[vx, y, z])
+                raw = env.meats[k].pose.raw_pose.clone()
+                raw[0] = world.raw_pose[0]
+                env.meats[k].set_pose(Pose.create(raw))
+
+            return edit
+
+        return [
+            NearMiss("chosen_meat_flat_in_the_volume", lay(), True),
+            NearMiss("chosen_meat_overlapping_the_volume_by_1cm", lay(beside=-0.01), True),
+            NearMiss("chosen_meat_2.5cm_beside_the_volume", lay(beside=0.025), False),
+            NearMiss("chosen_meat_2.5cm_above_the_volume", lay(above=0.025), False),
+            NearMiss("other_meat_in_the_volume", lay(other=True), False),
+        ]
+
     def planning_obstacles(self, env_index: int = 0) -> list[Box]:
         grill = np_pose(self.grill, env_index)
         half = (GRILL.depth / 2, GRILL.length / 2, GRILL.height / 2)
@@ -146,17 +200,14 @@ def solve_meat_off_grill(env: MeatOffGrillEnv, ex) -> None:
     """Above the meat, down onto it (RLBench's waypoint1; the fingers close across the meat's long axis), close,
     lift, over the volume, lower, release, retreat."""
     state = env.task_state()
-    meat, name = state["meat_pose"], state["name"]
+    meat, held = state["meat_pose"], env.meats[state["meat"]]
     grasp = np.add(meat.p, [0.0, 0.0, state["grasp_above_origin"]])
     yaw = yaw_of(meat.q)  # top_down_quat(yaw) closes the fingers along the meat's y axis, across it
     carry_z = GRILL.height + LIFT + state["rest_height"] + state["grasp_above_origin"]
     place_z = state["rest_height"] + state["grasp_above_origin"] + PLACE_DROP
     target = state["volume"].p
-    ex.move(top_down_grasps([*grasp[:2], carry_z], yaw), label="above_meat")
-    ex.move(top_down_grasps(grasp, yaw), linear=True, collision=False, label="grasp")
-    ex.close_gripper(label="close")
-    ex.move(top_down_grasps([*grasp[:2], carry_z], yaw), linear=True, collision=False, label="lift")
-    ex.move(top_down_grasps([*target[:2], carry_z], yaw), ignore=(name,), label="above_volume")
+    top_down_grasp(ex, grasp, yaw, carry_z, "meat")
+    lift(ex, top_down_grasps([*grasp[:2], carry_z], yaw), "meat")
+    carry(ex, held, top_down_grasps([*target[:2], carry_z], yaw), "volume")
     ex.move(top_down_grasps([*target[:2], place_z], yaw), linear=True, collision=False, label="lower")
     ex.open_gripper(label="release")
-    ex.move(top_down_grasps([*target[:2], place_z + 0.1], yaw), linear=True, collision=False, label="retreat")

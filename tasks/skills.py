@@ -1,0 +1,181 @@
+"""Solver skills: the moves scripted solvers are made of, on top of ``solver.Executor``.
+
+Each is one of RLBench's waypoint patterns (approach and grasp, lift, carry and place, pull along a joint, turn
+about an axis, insert along an axis, release and retreat), so that a task's solver reads as its waypoints. Poses
+are world-frame TCP poses of env 0; a list of poses is a set of equivalent goals (e.g. a symmetric grasp and its
+180-degree flip), of which the executor takes the first it can plan, nearest orientation first. Moves onto or
+with an object (grasp, lift, lower, pull, turn, insert, retreat) are straight TCP lines without collision checking
+(RLBench's ``linear`` and ``ignore_collisions``); transit moves are planned around the obstacles.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import sapien
+from mani_skill.utils.structs.actor import Actor
+
+from manilong_ms.agents.planner import MotionPlanner
+from manilong_ms.tasks.sampling import top_down_grasps
+from manilong_ms.tasks.solver import Executor, SolverFailed
+
+Poses = sapien.Pose | list[sapien.Pose]
+
+
+class Move(NamedTuple):
+    """One solver move: a TCP pose, planned with or without the obstacles, as a straight TCP line or not."""
+
+    label: str
+    pose: sapien.Pose
+    collision: bool = True
+    linear: bool = False
+
+
+def _poses(poses: Poses) -> list[sapien.Pose]:
+    return poses if isinstance(poses, list) else [poses]
+
+
+def _translated(poses: Poses, offset) -> list[sapien.Pose]:
+    return [sapien.Pose(np.add(p.p, offset), p.q) for p in _poses(poses)]
+
+
+def tcp_position(ex: Executor) -> np.ndarray:
+    return ex.base.agent.tcp.pose.p[0].cpu().numpy()
+
+
+# ------------------------------------------------------------------------------------------------ grasping
+def approach_and_grasp(ex: Executor, grasp: Poses, approach: Poses, name: str) -> None:
+    """To the pre-grasp pose ``approach`` (planned around the obstacles, ``name`` excluded), straight onto
+    ``grasp``, close."""
+    ex.move(_poses(approach), label=f"above_{name}")
+    ex.move(_poses(grasp), linear=True, collision=False, label=f"grasp_{name}")
+    ex.close_gripper(label=f"close_{name}")
+
+
+def top_down_grasp(ex: Executor, xyz, yaw: float, above_z: float, name: str) -> None:
+    """A top-down grasp at ``xyz`` (fingers closing along (sin yaw, -cos yaw, 0)), approached from ``above_z``."""
+    approach_and_grasp(ex, top_down_grasps(xyz, yaw), top_down_grasps([*xyz[:2], above_z], yaw), name)
+
+
+def side_grasp_quat(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """TCP quaternion (wxyz) moving along ``approach`` with the fingers closing along ``closing`` (made
+    orthogonal to it): a horizontal grasp of a handle, bottle or banknote stack from its side."""
+    z = np.asarray(approach, dtype=np.float64) / np.linalg.norm(approach)
+    y = np.asarray(closing, dtype=np.float64) - np.dot(closing, z) * z
+    y /= np.linalg.norm(y)
+    mat = np.eye(4)
+    mat[:3, :3] = np.stack([np.cross(y, z), y, z], 1)
+    return sapien.Pose(mat).q
+
+
+def lift(ex: Executor, poses: Poses, name: str) -> None:
+    """Straight up (or out) to ``poses`` holding what was grasped."""
+    ex.move(_poses(poses), linear=True, collision=False, label=f"lift_{name}")
+
+
+# ------------------------------------------------------------------------------------------- carrying
+def aim_held(ex: Executor, held: Actor, target) -> np.ndarray:
+    """The TCP position that puts the held object's origin at ``target``: corrects for where the object sits
+    between the fingers, which the grasp never gets exactly (place the object, not the TCP)."""
+    in_hand = held.pose.p[0].cpu().numpy() - tcp_position(ex)
+    return np.asarray(target, dtype=np.float64) - in_hand
+
+
+def carry(ex: Executor, held: Actor, poses: Poses, name: str) -> None:
+    """A transit move holding ``held`` (planned around the obstacles, the held object not one of them)."""
+    ex.move(_poses(poses), ignore=(held.name,), label=f"above_{name}")
+
+
+def place_held(
+    ex: Executor, held: Actor, target, yaw: float, transit_z: float, name: str, xy_only: bool = False
+) -> np.ndarray:
+    """Carry ``held`` top-down over ``target`` at ``transit_z``, lower it straight until its origin is at
+    ``target`` (``xy_only``: only over it, the TCP lowered to ``target``'s height), and open. Returns the TCP
+    position it was released at."""
+    tcp = aim_held(ex, held, target)
+    if xy_only:
+        tcp[2] = target[2]
+    carry(ex, held, top_down_grasps([*tcp[:2], transit_z], yaw), name)
+    ex.move(top_down_grasps(tcp, yaw), linear=True, collision=False, label=f"lower_{name}")
+    ex.open_gripper(label=f"release_{name}")
+    return tcp
+
+
+def release_and_retreat(ex: Executor, offset, name: str, release: bool = True) -> None:
+    """Open (unless already open: ``release=False``), then back the TCP straight off by ``offset`` (m, world)."""
+    if release:
+        ex.open_gripper(label=f"release_{name}")
+    here = ex.base.agent.tcp.pose
+    pose = sapien.Pose(tcp_position(ex), here.q[0].cpu().numpy())
+    ex.move(_translated(pose, offset), linear=True, collision=False, label=f"retreat_{name}")
+
+
+# ------------------------------------------------------------------------------------ articulations
+def pull_along(ex: Executor, direction, distance: float, name: str) -> None:
+    """Straight along ``direction`` by ``distance`` from where the TCP is, keeping its orientation (pull a drawer
+    out, push a button or a lever)."""
+    u = np.asarray(direction, dtype=np.float64) / np.linalg.norm(direction)
+    here = sapien.Pose(tcp_position(ex), ex.base.agent.tcp.pose.q[0].cpu().numpy())
+    ex.move(_translated(here, distance * u), linear=True, collision=False, label=f"pull_{name}")
+
+
+def turned_about(pose: sapien.Pose, point, axis, angle: float) -> sapien.Pose:
+    """``pose`` rotated by ``angle`` about the world axis through ``point`` along ``axis``."""
+    u = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    rotation = sapien.Pose(q=[math.cos(angle / 2), *(math.sin(angle / 2) * u)])
+    pivot = sapien.Pose(np.asarray(point, dtype=np.float64))
+    return pivot * rotation * pivot.inv() * pose
+
+
+def turn_about(ex: Executor, point, axis, angle: float, name: str, step: float = math.radians(15)) -> None:
+    """Turn the TCP (and what it holds) by ``angle`` about the world axis through ``point``, as straight TCP moves
+    of at most ``step`` each (a tap's handle, a knob, a lid screwed on)."""
+    start = sapien.Pose(tcp_position(ex), ex.base.agent.tcp.pose.q[0].cpu().numpy())
+    n = max(1, math.ceil(abs(angle) / step))
+    for i in range(1, n + 1):
+        pose = turned_about(start, point, axis, angle * i / n)
+        ex.move(pose, linear=True, collision=False, label=f"turn_{name}_{i}")
+
+
+def insert_along(ex: Executor, axis, depth: float, name: str) -> None:
+    """Straight along ``axis`` by ``depth`` from where the TCP is (into a socket, onto a peg, into a slot)."""
+    u = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    here = sapien.Pose(tcp_position(ex), ex.base.agent.tcp.pose.q[0].cpu().numpy())
+    ex.move(_translated(here, depth * u), linear=True, collision=False, label=f"insert_{name}")
+
+
+# ------------------------------------------------------------------------------------------- planning
+def feasible(planner: MotionPlanner, qpos: np.ndarray, moves: list[Move], straight: bool) -> bool:
+    """Whether every move can be planned, each from where the previous one ends: all as straight TCP lines (or
+    screw motions where a line meets a singularity: ``straight``), or as the solver plans them."""
+    q = np.asarray(qpos, dtype=np.float64)
+    for move in moves:
+        result = planner.plan(q, move.pose, collision=move.collision, linear=move.linear or straight)
+        if not result.success:
+            return False
+        q = np.concatenate([result.path[-1], q[result.path.shape[1] :]])
+    return True
+
+
+def go(ex: Executor, goals: list[Poses], label: str, ignore: tuple[str, ...] = ()) -> None:
+    """A collision-checked move to the first of ``goals`` (each a set of equivalent poses) reached by a straight
+    TCP line or screw motion (the arm keeps a known configuration), or, where none is, by a free path to the
+    first."""
+    for poses in goals:
+        try:
+            ex.move(_poses(poses), linear=True, ignore=ignore, label=label)
+            return
+        except SolverFailed:
+            pass
+    ex.move(_poses(goals[0]), ignore=ignore, label=label)
+
+
+def straight(ex: Executor, poses: Poses, label: str, ignore: tuple[str, ...] = ()) -> None:
+    """A straight TCP line clear of the obstacles (``ignore`` left out), or, where there is none, a straight line
+    ignoring collisions (RLBench's ``ignore_collisions``)."""
+    try:
+        ex.move(_poses(poses), linear=True, ignore=ignore, label=label)
+    except SolverFailed:
+        ex.move(_poses(poses), linear=True, collision=False, label=label)
