@@ -52,6 +52,7 @@ class FileProgress:
             path = nodeid.split("::")[0]
             self.remaining[path] = self.remaining.get(path, 0) + 1
 
+    @pytest.hookimpl(optionalhook=True)  # an xdist hook: absent under -p no:xdist
     def pytest_xdist_node_collection_finished(self, node, ids):
         self._count(ids)
 

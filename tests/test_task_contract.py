@@ -97,18 +97,15 @@ def test_the_solver_solves_a_seed_and_reproduces_its_episode(env):
     env.reset(seed=4)
     planner = MotionPlanner.for_env(env)  # one planner for all episodes, as ``manilong solve`` and demos use it
 
-    def positions():
-        return torch.cat([o.pose.raw_pose[:, :3] for o in env.unwrapped.graspable_objects().values()])
-
-    start = positions()
+    start = _movable_coordinates(env)
     first = run_solver(env, 4, planner=planner)
-    a = positions()
+    a = _movable_coordinates(env)
     again = run_solver(env, 4, planner=planner)
-    b = positions()
+    b = _movable_coordinates(env)
     assert first.success and again.success, (first.failure, again.failure)
     # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets, so
     # the settling at the end of a move can take a step more or less and the end state agrees to within a
-    # centimetre (stacked cups settle the most), while the objects did move
+    # centimetre (stacked cups settle the most), while the objects or joints did move
     assert abs(first.steps - again.steps) <= 5
     torch.testing.assert_close(a, b, atol=1e-2, rtol=0)
     assert (a - start).abs().max() > 0.03
