@@ -107,7 +107,9 @@ class ManiLongEnv(BaseEnv):
     rlbench: ClassVar[str] = ""
     task_state_tensors: ClassVar[tuple[str, ...]] = ()
     """per-env tensor attributes, (num_envs, ...), that ``evaluate`` reads besides the simulator's state and the
-    variation (e.g. which of three pegs is the target): saved by ``get_state_dict``, restored by ``set_state_dict``"""
+    variation (a sampled goal position, say): saved by ``get_state_dict``, restored by ``set_state_dict``. Which object
+    is the target is better carried by its name (``target_peg`` placed at a random one of three places, not a random
+    index into ``peg_0..2``): the oracle and the labels pair demo and live objects by segment name."""
     FALLEN_Z = -0.05
     """m: an object whose origin is this far below the table top has fallen off it (the episode has failed)"""
 
