@@ -189,15 +189,18 @@ def test_runs_of_one_policy_evaluated_apart_are_one_column(tmp_path):
         _fake_results("replay", {sh: [False, False], lh: [False, False]}, tmp_path / "both"),
     ]
     text = render(runs, tmp_path / "report")
-    assert "| task | level | manilong | replay | paper (ManiLong-Shot) |" in text
-    assert "| **sh mean** | | 50.0 | 0.0 | 90.4 |" in text and "| **lh mean** | | 0.0 | 0.0 | 30.2 |" in text
-    assert "| **average rank** | | 1.25 | 1.75 | |" in text and "| SH mean |" not in text, "SH has one row"
+    assert "| task | level | manilong | replay | paper ManiLong-Shot | paper IMOP |" in text
+    assert "| **sh mean** | | 50.0 | 0.0 | 100.0 | 100.0 | 74.0 | 89.6 | 92.8 |" in text
+    assert "| **lh mean** | | 0.0 | 0.0 | 8.0 | 1.3 | 0.0 | 0.0 | 0.0 |" in text
+    assert "| **average rank** | | 1.25 | 1.75 | - | - | - | - | - |" in text
+    assert "| SH mean |" not in text, "SH has one row"
     ablation = _fake_results("manilong", {sh: [False, False]}, tmp_path / "ablation")
     stored = json.loads((ablation / "results.json").read_text())
     (ablation / "results.json").write_text(json.dumps(dict(stored, config=dict(positioning=False))))
     text = render([*runs, ablation], tmp_path / "report")
     assert "| task | level | manilong | replay | manilong-no-positioning |" in text, "an ablation is its own column"
-    assert "| **average rank (1 shared tasks)** | | 1.00 | 2.50 | 2.50 | |" in text, "ranked where all have a result"
+    rank = "| **average rank (1 shared tasks)** | | 1.00 | 2.50 | 2.50 | - | - | - | - | - |"
+    assert rank in text, "ranked where all have a result"
     with pytest.raises(ReportError, match="ManiLong-OpenDrawer-v1 is in two runs of manilong"):
         render([runs[0], _fake_results("manilong", {sh: [True, True]}, tmp_path / "again")], tmp_path / "r")
     longer = json.loads((runs[1] / "results.json").read_text())
@@ -308,10 +311,11 @@ def test_the_committed_slice_results_render(tmp_path):
     policies = ("manilong", "imop", "replay", "oracle")
     runs = [root / part / p for p in policies for part in ("slice-oneshot", "slice-oneshot-sh")]
     text = render(runs, tmp_path)
-    assert "| task | level | manilong | imop | replay | oracle (privileged) | paper (ManiLong-Shot) |" in text
+    assert "| task | level | manilong | imop | replay | oracle (privileged) | paper ManiLong-Shot |" in text
     assert text.count("| ManiLong-") == 14, "7 tasks in the success table and 7 in the interactions table"
     assert "Episodes per run: manilong 875, imop 875, replay 875, oracle (privileged) 875" in text
-    assert "| **sh mean** | | 7.2 | 13.3 | 8.3 | 100.0 | 90.4 |" in text
+    # the paper's means over the same three SH tasks: ManiLong-Shot, IMOP, RVT2, 3DDA, ARP
+    assert "| **sh mean** | | 7.2 | 13.3 | 8.3 | 100.0 | 98.9 | 77.1 | 91.0 | 94.1 | 95.5 |" in text
 
 
 def test_lockstep_holds_the_last_target_of_shorter_paths_and_the_pose_of_envs_without_one():
