@@ -42,7 +42,7 @@ def test_the_region_before_a_grasp_is_the_cube_actually_grasped(demos, k):
 
 def test_the_region_of_the_first_placement_is_the_pad_reached(demos):
     _, (a, b) = demos
-    lab = label_pair(a, b, _frame(a, "lower_0"))
+    lab = label_pair(a, b, _frame(a, "lower_pad_0"))
     assert lab.region_a == lab.region_b == "target_pad"
     assert "target_cube_0" not in lab.candidates, "the cube held by the gripper is not a candidate"
 

@@ -218,6 +218,6 @@ def solve_stack_blocks(env: StackBlocksEnv, ex) -> None:
         place_z = pad_top + CUBE_HALF + 0.05 * k + 0.008
         top_down_grasp(ex, cube.p, yaw, transit_z, f"cube_{k}")
         lift(ex, top_down_grasps([*cube.p[:2], transit_z], yaw), f"cube_{k}")
-        place_held(ex, env.targets[k], [*stack_xy, place_z], yaw, transit_z, str(k), xy_only=True)
+        place_held(ex, env.targets[k], [*stack_xy, place_z], yaw, transit_z, f"pad_{k}", xy_only=True)
         release_and_retreat(ex, [0.0, 0.0, 0.08], str(k), release=False)
         stack_xy = env.task_state()["targets"][k].p[:2]
