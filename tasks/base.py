@@ -26,8 +26,10 @@ from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import Camera, CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.link import Link
+from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
 from manilong_ms.agents.xarm7 import REST_QPOS, XArm7
@@ -46,6 +48,20 @@ STATIC_CAMERAS = {  # name: (eye, look-at target, vertical fov in degrees), worl
     "left_shoulder": ((-0.55, 0.45, 0.75), (0.1, -0.05, 0.0), 60),
     "right_shoulder": ((-0.55, -0.45, 0.75), (0.1, 0.05, 0.0), 60),
 }
+
+
+def points_to_world(frame: Pose, points: torch.Tensor) -> torch.Tensor:
+    """Points given in each env's ``frame`` ((n, 3), the same in every env, or (num_envs, n, 3)) in the world
+    frame, (num_envs, n, 3): an object's sample points where the object is."""
+    q = frame.q[:, None].expand(-1, points.shape[-2], -1)
+    return frame.p[:, None] + quaternion_apply(q, points.expand(q.shape[0], -1, -1))
+
+
+def points_in_frame(frame: Pose, world: torch.Tensor) -> torch.Tensor:
+    """World points (num_envs, ..., 3) in each env's ``frame``: the coordinates a success volume is defined in."""
+    flat = world.reshape(world.shape[0], -1, 3)
+    q = quaternion_invert(frame.q)[:, None].expand(-1, flat.shape[1], -1)
+    return quaternion_apply(q, flat - frame.p[:, None]).reshape(world.shape)
 
 
 def np_pose(obj, env_index: int = 0) -> sapien.Pose:

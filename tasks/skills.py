@@ -18,7 +18,8 @@ import sapien
 from mani_skill.utils.structs.actor import Actor
 
 from manilong_ms.agents.planner import MotionPlanner
-from manilong_ms.tasks.sampling import top_down_grasps
+from manilong_ms.tasks.base import np_pose
+from manilong_ms.tasks.sampling import top_down_grasps, top_down_quat, yaw_of
 from manilong_ms.tasks.solver import Executor, SolverFailed
 
 Poses = sapien.Pose | list[sapien.Pose]
@@ -81,6 +82,20 @@ def aim_held(ex: Executor, held: Actor, target) -> np.ndarray:
     between the fingers, which the grasp never gets exactly (place the object, not the TCP)."""
     in_hand = held.pose.p[0].cpu().numpy() - tcp_position(ex)
     return np.asarray(target, dtype=np.float64) - in_hand
+
+
+def aim_held_turned(ex: Executor, held: Actor, target, turns: list[float]) -> list[sapien.Pose]:
+    """Top-down TCP poses that bring the origin of ``held``, held as it is now, to ``target`` after the wrist
+    turns about the vertical by each of ``turns`` (rad): ``aim_held`` for a held object that must also be turned
+    to fit (a ring onto a square peg, a shape into its hole)."""
+    tcp = np_pose(ex.base.agent.tcp)
+    in_hand = tcp.inv() * np_pose(held)
+    goals = []
+    for turn in turns:
+        goal = sapien.Pose(tcp.p, top_down_quat(yaw_of(tcp.q) + turn))
+        goal.set_p(goal.p + np.subtract(target, (goal * in_hand).p))
+        goals.append(goal)
+    return goals
 
 
 def carry(ex: Executor, held: Actor, poses: Poses, name: str) -> None:

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import sapien
 import torch
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
@@ -22,7 +21,7 @@ from manilong_ms.assets.cups import (
     wall_radius,
 )
 from manilong_ms.assets.primitives import set_color
-from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose
+from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps
 from manilong_ms.tasks.skills import approach_and_grasp, lift, place_held, release_and_retreat
@@ -99,8 +98,7 @@ class StackCupsEnv(ManiLongEnv):
         base = self.base_cup.pose
         inside = []
         for cup in self.stacked_cups:
-            world = quaternion_apply(cup.pose.q[:, None], self.cup_points[None]) + cup.pose.p[:, None]
-            local = quaternion_apply(quaternion_invert(base.q)[:, None], world - base.p[:, None])
+            local = points_in_frame(base, points_to_world(cup.pose, self.cup_points))
             radial = torch.linalg.norm(local[..., :2], dim=-1) <= SUCCESS_RADIUS
             inside.append((radial & (local[..., 2] >= SUCCESS_Z[0]) & (local[..., 2] <= SUCCESS_Z[1])).any(-1))
         return torch.stack(inside, -1)

@@ -6,7 +6,6 @@ import math
 
 import sapien
 import torch
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
@@ -21,7 +20,7 @@ from manilong_ms.assets.jar import (
     lid_sample_points,
 )
 from manilong_ms.assets.primitives import set_color
-from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, NearMiss, np_pose
+from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps, yaw_quat
 from manilong_ms.tasks.skills import aim_held, carry, lift, release_and_retreat, top_down_grasp
@@ -100,9 +99,7 @@ class CloseJarEnv(ManiLongEnv):
     def lid_on_target(self) -> torch.Tensor:
         """Whether any of the lid's sample points lies in the target jar's success volume, (num_envs,)."""
         jar = self.target_jar_pose()
-        lid_p, lid_q = self.lid.pose.p[:, None], self.lid.pose.q[:, None]
-        world = quaternion_apply(lid_q, self.lid_points[None]) + lid_p
-        local = quaternion_apply(quaternion_invert(jar.q)[:, None], world - jar.p[:, None])
+        local = points_in_frame(jar, points_to_world(self.lid.pose, self.lid_points))
         half = torch.tensor(SUCCESS_HALF, device=local.device)
         inside = (
             (local[..., :2].abs() <= half).all(-1) & (local[..., 2] >= SUCCESS_Z[0]) & (local[..., 2] <= SUCCESS_Z[1])

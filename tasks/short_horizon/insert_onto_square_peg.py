@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import sapien
 import torch
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
@@ -31,10 +29,10 @@ from manilong_ms.assets.square_peg import (
     build_stand_base,
     ring_sample_points,
 )
-from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose
+from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
 from manilong_ms.tasks.registry import register_solver, register_task
-from manilong_ms.tasks.sampling import top_down_quat, yaw_of, yaw_quat
-from manilong_ms.tasks.skills import carry, insert_along, lift, release_and_retreat, top_down_grasp
+from manilong_ms.tasks.sampling import yaw_of, yaw_quat
+from manilong_ms.tasks.skills import aim_held_turned, carry, insert_along, lift, release_and_retreat, top_down_grasp
 
 NUM_PEGS = len(PEG_X)
 STAND_XY = (-0.01, 0.0)  # centre of the uniform stand position (world)
@@ -135,16 +133,12 @@ class InsertOntoSquarePegEnv(ManiLongEnv):
 
     def ring_in_peg_frame(self) -> torch.Tensor:
         """The ring's centre in every env's target peg frame, (num_envs, 3)."""
-        peg = self.target_peg.pose
-        return quaternion_apply(quaternion_invert(peg.q), self.ring.pose.p - peg.p)
+        return points_in_frame(self.target_peg.pose, self.ring.pose.p)
 
     def detected(self) -> torch.Tensor:
         """Whether each of the target peg's four detectors overlaps the ring, (num_envs, 4)."""
         peg = self.target_peg.pose
-        n = self.ring_points.shape[0]
-        ring_q = self.ring.pose.q[:, None].expand(-1, n, -1)
-        world = self.ring.pose.p[:, None] + quaternion_apply(ring_q, self.ring_points.expand(ring_q.shape[0], -1, -1))
-        local = quaternion_apply(quaternion_invert(peg.q)[:, None].expand(-1, n, -1), world - peg.p[:, None])
+        local = points_in_frame(peg, points_to_world(self.ring.pose, self.ring_points))
         in_z = (local[..., 2] >= 0.0) & (local[..., 2] <= DETECTOR_TOP)
         in_xy = ((local[:, :, None, :2] - self.detector_center).abs() <= self.detector_half).all(-1)
         return (in_xy & in_z[..., None]).any(1)
@@ -234,7 +228,7 @@ def solve_insert_onto_square_peg(env: InsertOntoSquarePegEnv, ex) -> None:
     above_z = PEG_TOP + RING_HALF_HEIGHT + ABOVE_PEG_GAP
     turn = _wrap_quarter(stand_yaw - yaw_of(np_pose(env.ring).q))
     turns = [turn + k * math.pi / 2 for k in (0, -1, 1, 2)]  # the executor tries the smallest turn first
-    carry(ex, env.ring, held_object_goals(env, env.ring, [*peg[:2], above_z], turns), "peg")
+    carry(ex, env.ring, aim_held_turned(ex, env.ring, [*peg[:2], above_z], turns), "peg")
     insert_along(ex, [0.0, 0.0, -1.0], above_z - INSERT_Z, "ring")
     release_and_retreat(ex, [0.0, 0.0, LIFT_Z - INSERT_Z], "ring")
 
@@ -242,16 +236,3 @@ def solve_insert_onto_square_peg(env: InsertOntoSquarePegEnv, ex) -> None:
 def _wrap_quarter(angle: float) -> float:
     """``angle`` modulo a quarter turn, into [-pi/4, pi/4)."""
     return (angle + math.pi / 4) % (math.pi / 2) - math.pi / 4
-
-
-def held_object_goals(env: ManiLongEnv, obj, target, turns: list[float]) -> list[sapien.Pose]:
-    """Top-down TCP poses that bring the origin of ``obj``, held as it is now in env 0, to ``target`` after the
-    wrist turns about the vertical by each of ``turns`` (rad): the in-hand offset corrected, turn included."""
-    tcp = np_pose(env.agent.tcp)
-    in_hand = tcp.inv() * np_pose(obj)
-    goals = []
-    for turn in turns:
-        goal = sapien.Pose(tcp.p, top_down_quat(yaw_of(tcp.q) + turn))
-        goal.set_p(goal.p + np.subtract(target, (goal * in_hand).p))
-        goals.append(goal)
-    return goals

@@ -6,7 +6,7 @@ import math
 
 import sapien
 import torch
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert
+from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
@@ -31,7 +31,7 @@ from manilong_ms.assets.lamp import (
     build_lamp,
 )
 from manilong_ms.assets.primitives import set_color
-from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, NearMiss, np_pose
+from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, NearMiss, np_pose, points_in_frame
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps, yaw_quat
 from manilong_ms.tasks.skills import aim_held, carry, insert_along, lift, release_and_retreat, top_down_grasp
@@ -133,8 +133,7 @@ class LightBulbInEnv(ManiLongEnv):
 
     def bulb_in_lamp_frame(self) -> torch.Tensor:
         """The origin of every env's target bulb in its lamp's frame, (num_envs, 3)."""
-        lamp = self.lamp.pose
-        return quaternion_apply(quaternion_invert(lamp.q), self.target_bulb_pose().p - lamp.p)
+        return points_in_frame(self.lamp.pose, self.target_bulb_pose().p)
 
     def evaluate(self):
         local = self.bulb_in_lamp_frame()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import sapien
 import torch
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert
+from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
@@ -19,7 +19,7 @@ from manilong_ms.assets.grill import (
     chicken_shape,
     steak_shape,
 )
-from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose
+from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import top_down_grasps, yaw_of, yaw_quat
 from manilong_ms.tasks.skills import carry, lift, top_down_grasp
@@ -102,11 +102,9 @@ class MeatOffGrillEnv(ManiLongEnv):
         center = grill_p + quaternion_apply(grill_q, torch.tensor(VOLUME_CENTER, device=self.device).expand_as(grill_p))
         half = torch.tensor(VOLUME_HALF, device=self.device)
         inside = []
+        volume = Pose.create_from_pq(center, grill_q)
         for meat, points in zip(self.meats, self.meat_points, strict=True):
-            n = points.shape[0]
-            q = meat.pose.q[:, None].expand(-1, n, -1)
-            world = meat.pose.p[:, None] + quaternion_apply(q, points.expand(q.shape[0], -1, -1))
-            local = quaternion_apply(quaternion_invert(grill_q)[:, None].expand(-1, n, -1), world - center[:, None])
+            local = points_in_frame(volume, points_to_world(meat.pose, points))
             inside.append((local.abs() <= half).all(-1).any(-1))
         return torch.stack(inside, -1)
 
