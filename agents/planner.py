@@ -157,6 +157,12 @@ class MotionPlanner:
             for p in (poses if isinstance(poses, list) else [poses])
         )
 
+    def _within_limits(self, q: np.ndarray) -> bool:
+        """Whether the full joint vector ``q`` keeps the arm's joints within their limits (1 mrad of slack)."""
+        idx = self.planner.move_group_joint_indices
+        lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
+        return bool((q[idx] >= lo - 1e-3).all() and (q[idx] <= hi + 1e-3).all())
+
     def _reachable(self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = 20) -> bool:
         """Whether a collision-free IK solution exists: closed-loop IK from ``qpos``, then from a fixed,
         seeded set of start configurations (mplib's own IK restarts from an unseeded random state)."""
@@ -168,7 +174,7 @@ class MotionPlanner:
             if k:
                 seed_q[idx] = rng.uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi))
             q = self._ik_near(goal_base, seed_q)
-            if q is None or (q[idx] < lo - 1e-3).any() or (q[idx] > hi + 1e-3).any():
+            if q is None or not self._within_limits(q):
                 continue
             self.planner.planning_world.set_qpos_all(q[idx])
             if not self.planner.planning_world.collide_full():
@@ -213,6 +219,8 @@ class MotionPlanner:
             nxt = self._ik_near(pose, q)
             if nxt is None:
                 return PlanResult(False, reason=f"linear: no IK solution {t:.0%} along the line")
+            if not self._within_limits(nxt):
+                return PlanResult(False, reason=f"linear: a joint limit {t:.0%} along the line")
             if np.abs(nxt[idx] - q[idx]).max() > max_joint_step:
                 return PlanResult(False, reason=f"linear: joint jump {t:.0%} along the line (singularity)")
             world.set_qpos_all(nxt[idx])

@@ -28,6 +28,11 @@ GRIPPER_OPEN = 0.04  # per finger, metres
 REST_QPOS = np.array([0.0, -0.35, 0.0, 0.75, 0.0, 1.1, 0.0, GRIPPER_OPEN, GRIPPER_OPEN])
 
 
+SELF_FILTERED_LINKS = ("link6", "link7", "hand")
+"""Links in contact by design that PhysX does not filter (not parent and child)."""
+SELF_COLLISION_BIT = 29
+
+
 @register_agent()
 class XArm7(BaseAgent):
     """xArm7 + parallel gripper. Action layout in every controller: the arm's values (7 joints for ``pd_joint_*``,
@@ -87,6 +92,14 @@ class XArm7(BaseAgent):
             mimic={"right_finger_joint": {"joint": "left_finger_joint"}},
         )
         return deepcopy_dict({name: dict(arm=cfg, gripper=deepcopy(gripper)) for name, cfg in arm.items()})
+
+    def _after_loading_articulation(self):
+        # the hand's collision mesh overlaps link7's and touches link6's; PhysX filters only a link's direct parent,
+        # and the hand hangs from link7 through the shapeless link_eef, so that pair was in permanent contact (an
+        # impulse of about 360 N s every step). Shapes sharing a group-2 bit never collide (ManiSkill's xArm6 does
+        # the same for its gripper)
+        for name in SELF_FILTERED_LINKS:
+            self.robot.links_map[name].set_collision_group_bit(group=2, bit_idx=SELF_COLLISION_BIT, bit=1)
 
     def _after_init(self):
         links = self.robot.get_links()

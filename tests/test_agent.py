@@ -38,6 +38,26 @@ def test_zero_actions_keep_the_arm_still(env):
     assert drift < 1e-3, f"arm drifted {drift} rad in 200 zero-action steps"
 
 
+def test_the_robot_is_never_in_contact_with_itself(env):
+    """The hand hangs from link7 through a shapeless link, so PhysX does not filter that pair: without the
+    collision-group filter they push on each other every step. (Closed on nothing, the fingers touch each other:
+    that contact is real.)"""
+    env.reset(seed=0)
+    u = env.unwrapped
+    robot_links = {link.name for link in u.agent.robot.get_links()}
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    action[:7] = [0.0, 0.05, 0.0, 0.05, 0.0, -0.05, 0.1]  # the wrist moving, fingers open then closing
+    pairs = set()
+    for step in range(20):
+        action[-1] = 1.0 if step < 10 else -1.0
+        env.step(action)
+        for contact in u.scene.get_contacts():
+            names = {body.entity.name for body in contact.bodies}
+            if names <= robot_links and names != {"left_finger", "right_finger"}:
+                pairs.add(tuple(sorted(names)))
+    assert not pairs, f"robot links in contact with each other: {sorted(pairs)}"
+
+
 def test_rest_pose_points_the_gripper_down(env):
     env.reset(seed=0)
     agent = env.unwrapped.agent

@@ -64,3 +64,22 @@ def test_executor_raises_solver_failed_with_label(env, planner):
     ex = Executor(env, planner)
     with pytest.raises(SolverFailed, match="far_away"):
         ex.move(sapien.Pose([2.0, 0.0, 0.2], top_down_quat(0.0)), label="far_away")
+
+
+def test_a_straight_line_never_leaves_the_joint_limits(planner, env):
+    """The line's IK steps follow the arm's joints wherever they go: a line that needs a joint past its limit
+    must fail (here joint 1's upper limit is moved to 0.05 rad above where it is, and the line turns the arm
+    0.1 m to its left, which turns joint 1 further)."""
+    qpos = _qpos(env)
+    tcp = env.unwrapped.agent.tcp.pose
+    left = sapien.Pose(tcp.p[0].numpy() + [0.0, 0.1, 0.0], tcp.q[0].numpy())
+    goal = planner.planner.transform_goal_to_wrt_base(np.hstack([left.p, left.q]))
+    assert planner._plan_linear(qpos, goal).success
+    limits = planner.planner.joint_limits
+    saved = limits.copy()
+    try:
+        limits[0, 1] = qpos[0] + 0.05
+        result = planner._plan_linear(qpos, goal)
+    finally:
+        limits[:] = saved
+    assert not result.success and "joint limit" in result.reason

@@ -93,21 +93,21 @@ def test_near_misses_read_as_declared(env):
 @pytest.mark.slow
 def test_the_solver_solves_a_seed_and_reproduces_its_episode(env):
     """The solver's rate over 100 seeds is an acceptance figure (``manilong solve --episodes 100``); here it solves
-    one fixed seed, twice, to the same end state (two episodes a task: the suite's budget grows with the tasks)."""
+    one fixed seed, twice, to the same end state (two episodes a task: the suite's budget grows with the tasks).
+    Each episode rebuilds the scene (``reconfigure``): PhysX CPU keeps contact caches across plain resets, after
+    which the settling at the end of a move can take a step more or less; from a rebuilt scene the episode is
+    the same to the bit, so any difference is a real source of non-determinism (an unseeded draw, say)."""
     env.reset(seed=4)
     planner = MotionPlanner.for_env(env)  # one planner for all episodes, as ``manilong solve`` and demos use it
 
     start = _movable_coordinates(env)
-    first = run_solver(env, 4, planner=planner)
+    first = run_solver(env, 4, options=dict(reconfigure=True), planner=planner)
     a = _movable_coordinates(env)
-    again = run_solver(env, 4, planner=planner)
+    again = run_solver(env, 4, options=dict(reconfigure=True), planner=planner)
     b = _movable_coordinates(env)
     assert first.success and again.success, (first.failure, again.failure)
-    # the same plans, each from where the previous move ended; PhysX CPU keeps contact caches across resets, so
-    # the settling at the end of a move can take a step more or less and the end state agrees to within a
-    # centimetre (stacked cups settle the most), while the objects or joints did move
-    assert abs(first.steps - again.steps) <= 5
-    torch.testing.assert_close(a, b, atol=1e-2, rtol=0)
+    assert first.steps == again.steps
+    torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
     assert (a - start).abs().max() > 0.03
 
 
