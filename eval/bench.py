@@ -11,6 +11,7 @@ from typing import Annotated, Literal
 import gymnasium as gym
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from manilong_ms.usage import AtLeast, Task
 
@@ -46,6 +47,10 @@ def seconds_per_call(fn: Callable[[], object], repeats: int, cuda: bool = False)
     return sorted(times)[len(times) // 2]
 
 
+def _median(values: list[float]) -> float:
+    return float(np.median(values))
+
+
 def _make(task: str, **kwargs) -> gym.Env:
     import mani_skill.envs  # noqa: F401
 
@@ -63,7 +68,9 @@ class SimBench:
     steps: Annotated[int, AtLeast(1)] = 500
     """control steps timed per task"""
     captures: Annotated[int, AtLeast(1)] = 5
-    """point-cloud captures timed per task"""
+    """point-cloud captures timed per task and round"""
+    rounds: Annotated[int, AtLeast(1)] = 3
+    """rounds per task, each timing the reference and the task back to back"""
     sim_backend: Literal["physx_cpu", "physx_cuda"] = "physx_cpu"
     """the simulator (physx_cuda needs a GPU)"""
     json: bool = False
@@ -74,27 +81,39 @@ class SimBench:
 
         task_ids = self.tasks or sorted(registry.TASKS)
         ref_env = _make(REFERENCE_TASK, obs_mode="state_dict", sim_backend=self.sim_backend)
-        ref_sps = _steps_per_second(ref_env, self.steps)
-        ref_env.close()
         ref_pc_env = _make(REFERENCE_TASK, obs_mode="pointcloud", sim_backend=self.sim_backend)
         ref_pc_env.reset(seed=0)
-        ref_capture = seconds_per_call(lambda: ref_pc_env.unwrapped.get_obs(), self.captures)
-        ref_pc_env.close()
-        rows = []
-        for task in task_ids:
+
+        def ref_capture() -> float:
+            return seconds_per_call(lambda: ref_pc_env.unwrapped.get_obs(), self.captures)
+
+        rows, ref_steps, ref_captures = [], [], []
+        for task in tqdm(task_ids, desc="bench sim"):
             env = _make(task, obs_mode="state_dict", sim_backend=self.sim_backend)
-            sps = _steps_per_second(env, self.steps)
-            capture = seconds_per_call(env.unwrapped.capture_point_cloud, self.captures)
+            # the reference is measured again beside every round of every task, and each ratio is the median over
+            # rounds of ratios measured back to back: the load of a shared machine changes within a run
+            pairs = [
+                (_steps_per_second(ref_env, self.steps), _steps_per_second(env, self.steps)) for _ in range(self.rounds)
+            ]
+            captures = [
+                (ref_capture(), seconds_per_call(env.unwrapped.capture_point_cloud, self.captures))
+                for _ in range(self.rounds)
+            ]
             env.close()
+            ref_steps += [r for r, _ in pairs]
+            ref_captures += [r for r, _ in captures]
             rows.append(
                 dict(
                     task=task,
-                    steps_per_second=sps,
-                    steps_ratio_to_reference=sps / ref_sps,
-                    seconds_per_capture=capture,
-                    capture_ratio_to_reference=capture / ref_capture,
+                    steps_per_second=_median([t for _, t in pairs]),
+                    steps_ratio_to_reference=_median([t / r for r, t in pairs]),
+                    seconds_per_capture=_median([t for _, t in captures]),
+                    capture_ratio_to_reference=_median([t / r for r, t in captures]),
                 )
             )
+        ref_env.close()
+        ref_pc_env.close()
+        ref_sps, ref_capture_s = _median(ref_steps), _median(ref_captures)
         report = dict(
             backend=self.sim_backend,
             controller="pd_joint_delta_pos",
@@ -102,7 +121,7 @@ class SimBench:
             reference=dict(
                 task=REFERENCE_TASK,
                 steps_per_second=ref_sps,
-                seconds_per_capture=ref_capture,
+                seconds_per_capture=ref_capture_s,
                 capture="obs_mode=pointcloud get_obs, 1 camera 128x128",
             ),
             ours_capture="capture_point_cloud: 4 cameras 128x128, crop, self-filter, voxel, FPS to 4096",
@@ -111,7 +130,7 @@ class SimBench:
         if self.json:
             print(json.dumps(report, indent=2))
         else:
-            print(f"reference {REFERENCE_TASK}: {ref_sps:.0f} steps/s, {ref_capture * 1000:.0f} ms per point cloud")
+            print(f"reference {REFERENCE_TASK}: {ref_sps:.0f} steps/s, {ref_capture_s * 1000:.0f} ms per point cloud")
             for r in rows:
                 print(
                     f"{r['task']:32s} {r['steps_per_second']:8.0f} steps/s (x{r['steps_ratio_to_reference']:.2f})"

@@ -6,10 +6,11 @@ from manilong_ms.eval.bench import GpuBench, SimBench
 
 @pytest.mark.slow
 def test_sim_bench_reports_ratios_to_pickcube_measured_in_the_same_run():
-    report = SimBench(tasks=["ManiLong-StackBlocks-v1"], steps=5, captures=1).run()
+    report = SimBench(tasks=["ManiLong-StackBlocks-v1"], steps=5, captures=1, rounds=1).run()
     ref = report["reference"]
     assert ref["task"] == "PickCube-v1" and ref["steps_per_second"] > 0 and ref["seconds_per_capture"] > 0
     (row,) = report["tasks"]
+    # one round: the one reference measured beside the task is the run's reference
     assert row["steps_ratio_to_reference"] == pytest.approx(row["steps_per_second"] / ref["steps_per_second"])
     assert row["capture_ratio_to_reference"] == pytest.approx(row["seconds_per_capture"] / ref["seconds_per_capture"])
 
