@@ -26,10 +26,10 @@ demo: setup
 
 # a line per test file as it finishes, and the 15 slowest tests at the end (the suite's budget: 15 min on 2 cores)
 test: setup
-	$(PY) -m pytest -n 2 -q --durations=15 tests
+	$(PY) -m pytest -n 2 --dist loadgroup -q --durations=15 tests
 
 test-fast: setup
-	$(PY) -m pytest -n 2 -q --durations=15 -m "not slow" tests
+	$(PY) -m pytest -n 2 --dist loadgroup -q --durations=15 -m "not slow" tests
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -35,6 +35,19 @@ def oneshot_data(tmp_path_factory, worker_id):
     return get
 
 
+@pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
+def pytest_collection_modifyitems(config, items):
+    """The tests that share one task's module-scoped ``env`` fixture form one xdist group: under ``--dist
+    loadgroup`` (``make test``) one worker builds that env (and renders its cameras for the first time) instead
+    of every worker that gets one of its tests."""
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        if callspec is not None and "env" in callspec.params and item.get_closest_marker("xdist_group") is None:
+            item.add_marker(
+                pytest.mark.xdist_group(f"{item.module.__name__}:{callspec.params['env']}")
+            )  # no ']': xdist reads a group after the last one
+
+
 class FileProgress:
     """One line per test file as its last test ends (outcomes and seconds), so a long run shows where it is."""
 
