@@ -40,11 +40,36 @@ from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
 from manilong_ms.policy.oracle import OraclePolicy
-from manilong_ms.tasks.registry import short_name
+from manilong_ms.tasks.registry import TASKS, short_name
 from manilong_ms.train.data import PHASES
 
 TOLERANCE = (2.0, 10.0)
 """cm, degrees: a pose this close to the oracle's counts as usable in the summary"""
+
+
+def turned_about(pose: np.ndarray, center: np.ndarray, yaw: float) -> np.ndarray:
+    """``pose`` turned by ``yaw`` about the vertical through ``center``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    turn = np.eye(4)
+    turn[:2, :2] = [[c, -s], [s, c]]
+    turn[:3, 3] = center - turn[:3, :3] @ center
+    return turn @ pose
+
+
+def symmetric_pose_error(
+    pose: np.ndarray, reference: np.ndarray, symmetric: bool, center: np.ndarray, order: int
+) -> tuple[float, float]:
+    """``pose_error`` with the region's object symmetric about the vertical through ``center`` (``order`` 0: any
+    turn, else every 2 pi / order): the least error over ``pose`` turned by those turns, as a pose relative to a
+    turned copy of the object is as good (in cm + deg / 5, so 2 cm weigh as much as 10 degrees)."""
+    if order == 0:
+        relative = reference[:3, :3] @ pose[:3, :3].T
+        best = np.arctan2(relative[1, 0] - relative[0, 1], relative[0, 0] + relative[1, 1])
+        turns = [best, best + np.pi]
+    else:
+        turns = [2 * np.pi * i / order for i in range(order)]
+    errors = [pose_error(turned_about(pose, center, t), reference, symmetric) for t in turns]
+    return min(errors, key=lambda e: e[0] + e[1] / 5)
 
 
 def pose_error(pose: np.ndarray, reference: np.ndarray, symmetric: bool) -> tuple[float, float]:
@@ -81,6 +106,7 @@ class Shadowed(Policy):
         """the control step of each decision frame of the demo, and of each frame the shadow imitates"""
         if self.true_regions:
             self.shadow.regions = self.region_masks(demo)
+        self.task = TASKS[demo.task_id]
         self.decisions: list[dict] = []
 
     def region_masks(self, demo: Demo) -> torch.Tensor:
@@ -113,6 +139,14 @@ class Shadowed(Policy):
                 rotation_deg=round(deg, 3),
                 gripper_agrees=mine.gripper_open == action.gripper_open,
             )
+            obj = self.oracle.references[-1].split(":")[0]  # the object the oracle carried the pose by, if any
+            order = self.task.symmetry_of(obj) if obj in seg.poses else None
+            if order is not None:
+                cm, deg = symmetric_pose_error(mine.pose, action.pose, gripper_open, seg.poses[obj][:3], order)
+            row.update(symmetric_translation_cm=round(cm, 3), symmetric_rotation_deg=round(deg, 3))
+            registration = getattr(self.shadow, "last_registration", None)
+            if registration is not None and self.shadow.estimator != "learned":
+                row.update(fitness=round(registration.fitness, 4), inlier_rmse_mm=round(1000 * registration.rmse, 3))
         self.decisions.append(row)
         self.shadow.follow(action)
         return action
@@ -135,12 +169,22 @@ def _errors(rows: list[dict]) -> dict:
         return dict(decisions=0)
     cm = np.array([r["translation_cm"] for r in rows])
     deg = np.array([r["rotation_deg"] for r in rows])
-    return dict(
+    # rows from before the symmetric error was kept count their plain error
+    sym_cm = np.array([r.get("symmetric_translation_cm", r["translation_cm"]) for r in rows])
+    sym_deg = np.array([r.get("symmetric_rotation_deg", r["rotation_deg"]) for r in rows])
+    out = dict(
         decisions=len(rows),
         translation_cm_median=float(np.median(cm)),
         rotation_deg_median=float(np.median(deg)),
         within_tolerance=float(np.mean((cm <= TOLERANCE[0]) & (deg <= TOLERANCE[1]))),
+        symmetric_translation_cm_median=float(np.median(sym_cm)),
+        symmetric_rotation_deg_median=float(np.median(sym_deg)),
+        symmetric_within_tolerance=float(np.mean((sym_cm <= TOLERANCE[0]) & (sym_deg <= TOLERANCE[1]))),
     )
+    fitness = [r["fitness"] for r in rows if "fitness" in r]
+    if fitness:
+        out.update(fitness_median=float(np.median(fitness)))
+    return out
 
 
 def summarize_decisions(decisions: list[dict]) -> dict:
@@ -218,10 +262,13 @@ def render_diagnosis(diagnosis: dict) -> str:
     lines = [
         f"# Where {diagnosis['policy']} loses (oracle-driven, {regions})",
         "",
-        f"Pose errors against the oracle's: median cm / deg; within: the share within {cm:g} cm and {deg:g} deg.",
+        f"Pose errors against the oracle's: median cm / deg; within: the share within {cm:g} cm and {deg:g} deg; "
+        "symmetric: a turn of the region's object that leaves it looking the same (the task's ``symmetries``) "
+        "counts as no error.",
         "",
-        f"| task | decisions | routing | pose | within | routed right: pose | {' | '.join(PHASES)} |",
-        "|---|---|---|---|---|---|" + "---|" * len(PHASES),
+        f"| task | decisions | routing | pose | within | within, symmetric | routed right: pose | {' | '.join(PHASES)} "
+        "|",
+        "|---|---|---|---|---|---|---|" + "---|" * len(PHASES),
     ]
     for task, row in diagnosis["tasks"].items():
         e = row["all"]
@@ -230,7 +277,7 @@ def render_diagnosis(diagnosis: dict) -> str:
         phases = " | ".join(pose(row["per_phase"][p]) for p in PHASES)
         lines.append(
             f"| {task} | {e['decisions']} | {row['routing_accuracy']:.2f} | {pose(e)} | {e['within_tolerance']:.2f} | "
-            f"{pose(row['routed_right'])} | {phases} |"
+            f"{e['symmetric_within_tolerance']:.2f} | {pose(row['routed_right'])} | {phases} |"
         )
     return "\n".join(lines) + "\n"
 

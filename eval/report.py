@@ -120,6 +120,8 @@ def _label(results: dict) -> str:
     name, config = results["policy"], results.get("config", {})
     if name == "manilong":
         name += "-no-positioning" * (config.get("positioning") is False) + "-vlm" * (config.get("decompose") == "vlm")
+        if config.get("matcher", "learned") != "learned":
+            name += f"-{config['matcher']}"
     return f"{name} (privileged)" if results.get("privileged") else name
 
 

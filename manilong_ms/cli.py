@@ -20,7 +20,7 @@ from tqdm import tqdm
 from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
 from manilong_ms.eval.model_bench import ModelsBench
 from manilong_ms.eval.rollout import EvalBench
-from manilong_ms.policy import POLICIES
+from manilong_ms.policy import POLICIES, Estimator
 from manilong_ms.train.config import NETWORKS, TrainConfig
 from manilong_ms.usage import AtLeast, Exists, Output, Task, UsageError, checked, one_line_parse_errors
 
@@ -490,6 +490,7 @@ def evaluate(
     checkpoint: Annotated[Path | None, Exists("dir")] = None,
     positioning: bool = True,
     decompose: Literal["rules", "vlm"] = "rules",
+    matcher: Estimator = "learned",
     videos: Annotated[int, AtLeast(0)] = 1,
     all_variations: bool = False,
     num_envs: Annotated[int, AtLeast(0)] = 0,
@@ -516,6 +517,9 @@ def evaluate(
         checkpoint: a folder holding region/, matcher/ and router/ runs (default: the committed tiny models).
         positioning: use the positioning network for post-contact regions (--no-positioning: the paper's ablation).
         decompose: how the demo is split into phases: 'rules' or 'vlm' (the paper's VLM ablation).
+        matcher: ManiLong-Shot's pose estimator: 'learned' (the paper's matcher and weighted Procrustes),
+            'registration' (geometric registration of the region) or 'hybrid' (registration where the learned
+            matcher puts the region).
         videos: episodes per task written as mp4 (the first trials of seed 0), plus a first success and failure.
         all_variations: every task variation with its own demonstration (DATA/<task>/variations/).
         num_envs: run batches of this many episodes in lockstep (0: the worker pool).
@@ -529,12 +533,13 @@ def evaluate(
     if num_envs > 0 and backend == "cuda" and not torch.cuda.is_available():
         raise UsageError("--backend cuda: no CUDA device on this machine (use --backend cpu or auto)")
     demos = {task: one_shot_demos(data, task, all_variations) for task in chosen}
-    make = policy_factory(policy, checkpoint, positioning, decompose)
+    make = policy_factory(policy, checkpoint, positioning, decompose, matcher)
     config = dict(
         policy=policy,
         checkpoint=str(checkpoint) if checkpoint else "default",
         positioning=positioning,
         decompose=decompose,
+        matcher=matcher,
     )
     protocol = Protocol(seeds, trials, budget, videos, all_variations)
     results = evaluate_policy(policy, make, demos, out, protocol, workers, config, wandb_mode, num_envs, backend)
@@ -557,6 +562,7 @@ def diagnose(
     budget: Annotated[int, AtLeast(0)] = 0,
     checkpoint: Annotated[Path | None, Exists("dir")] = None,
     positioning: bool = True,
+    matcher: Estimator = "learned",
     true_regions: bool = False,
     workers: Annotated[int, AtLeast(0)] = 1,
 ) -> None:
@@ -577,6 +583,7 @@ def diagnose(
         budget: decisions per episode (0: 25 short-horizon, 50 long-horizon).
         checkpoint: a folder holding region/, matcher/ and router/ runs (default: the committed tiny models).
         positioning: use the positioning network for post-contact regions.
+        matcher: the pose estimator: 'learned', 'registration' or 'hybrid' (see 'manilong eval').
         true_regions: the policy matches the oracle's ground-truth region of each demo frame instead of its own.
         workers: single-env worker processes (0: run in this process).
     """
@@ -587,8 +594,13 @@ def diagnose(
 
     chosen = _chosen_tasks(tasks, suite)
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
-    make = policy_factory(policy, checkpoint, positioning)
-    config = dict(policy=policy, checkpoint=str(checkpoint) if checkpoint else "default", positioning=positioning)
+    make = policy_factory(policy, checkpoint, positioning, estimator=matcher)
+    config = dict(
+        policy=policy,
+        checkpoint=str(checkpoint) if checkpoint else "default",
+        positioning=positioning,
+        matcher=matcher,
+    )
     result = run(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions, workers)
     print(render_diagnosis(result))
     print(json.dumps(dict(out=str(out / "diagnosis.json"))))

@@ -15,6 +15,7 @@ Cameras (RLBench's exact static poses are not known; these views cover the works
 
 from __future__ import annotations
 
+import fnmatch
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -121,6 +122,17 @@ class ManiLongEnv(BaseEnv):
     paper: ClassVar[dict[str, float]] = {}
     """set by ``register_task`` from the paper's table"""
     rlbench: ClassVar[str] = ""
+    symmetries: ClassVar[dict[str, int]] = {}
+    """the turns about the vertical that leave an object looking the same: object (segment) name or fnmatch pattern
+    -> order (4: a square block, every quarter turn; 0: a cylinder, any turn); objects not listed have none.
+    ``manilong diagnose`` counts a pose that differs from the oracle's by such a turn of its region's object as
+    the same pose."""
+
+    @classmethod
+    def symmetry_of(cls, name: str) -> int | None:
+        """The order of ``name``'s symmetry about the vertical (0: any turn), None when it has none."""
+        return next((order for pattern, order in cls.symmetries.items() if fnmatch.fnmatchcase(name, pattern)), None)
+
     task_state_tensors: ClassVar[tuple[str, ...]] = ()
     """per-env tensor attributes, (num_envs, ...), that ``evaluate`` reads besides the simulator's state and the
     variation (a sampled goal position, say): saved by ``get_state_dict``, restored by ``set_state_dict``. Which object

@@ -192,6 +192,7 @@ class DrawerItemEnv(DrawerChestEnv):
     level = "LH-1"
     num_interactions = 6
     in_slice = True
+    symmetries = {"item": 4}
 
     def _load_task(self, options: dict):
         super()._load_task(options)

@@ -7,7 +7,16 @@ import pytest
 import torch
 
 from manilong_ms.demos import load_demo
-from manilong_ms.eval.diagnose import Shadowed, _plot, diagnose, pose_error, render_diagnosis, summarize_decisions
+from manilong_ms.eval.diagnose import (
+    Shadowed,
+    _plot,
+    diagnose,
+    pose_error,
+    render_diagnosis,
+    summarize_decisions,
+    symmetric_pose_error,
+    turned_about,
+)
 from manilong_ms.eval.rollout import Protocol, RunFolderError
 from manilong_ms.geometry import yaw_shift
 from manilong_ms.policy import policy_factory
@@ -40,6 +49,19 @@ def test_pose_errors_count_the_half_turn_of_an_open_gripper_as_the_same_pose():
     assert pose_error(tilted, reference, symmetric=True)[1] == pytest.approx(20.0, abs=1e-4)
 
 
+def test_a_pose_off_by_a_turn_of_a_symmetric_object_is_no_error():
+    """A grasp of a square block a quarter turn (plus 5 degrees) round, or of a cup at any angle, is as good."""
+    center = np.array([0.2, -0.1, 0.02])
+    reference = yaw_shift(torch.tensor([0.3]).double(), torch.tensor([[0.2, -0.08]]).double())[0].numpy()
+    reference[2, 3] = 0.05
+    turned = turned_about(reference, center, np.radians(95.0))
+    assert pose_error(turned, reference, symmetric=False)[0] > 2.0
+    cm, deg = symmetric_pose_error(turned, reference, False, center, order=4)
+    assert cm < 0.5 and deg == pytest.approx(5.0, abs=1e-3)
+    assert symmetric_pose_error(turned, reference, False, center, order=0) == pytest.approx((0.0, 0.0), abs=1e-4)
+    assert symmetric_pose_error(turned, reference, False, center, order=2)[1] > 80.0, "a half turn is not 95 degrees"
+
+
 def test_the_summary_separates_routing_from_matching(tmp_path):
     def row(step, routed, cm, deg, phase="pre-contact"):
         return dict(step=step, routed_step=routed, phase=phase, translation_cm=cm, rotation_deg=deg, gripper_agrees=1)
@@ -56,7 +78,7 @@ def test_the_summary_separates_routing_from_matching(tmp_path):
     _plot([dict(task="T", decisions_shadowed=decisions)], ["T"], tmp_path / "d.png")
     assert (tmp_path / "d.png").stat().st_size > 0
     text = render_diagnosis(dict(policy="manilong", true_regions=False, tasks={"T": s}))
-    assert "| T | 4 | 0.60 | 2.2 / 17.5 | 0.25 | 1.5 / 5.0 | 1.5 / 5.0 | - | 30.0 / 90.0 |" in text
+    assert "| T | 4 | 0.60 | 2.2 / 17.5 | 0.25 | 0.25 | 1.5 / 5.0 | 1.5 / 5.0 | - | 30.0 / 90.0 |" in text
 
 
 @pytest.mark.slow

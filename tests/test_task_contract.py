@@ -61,6 +61,14 @@ def test_every_variation_is_reachable_and_honoured(env):
         env.reset(seed=0, options=dict(variation=len(u.variation_names)))
 
 
+def test_every_declared_symmetry_names_objects_of_the_scene(env):
+    u = env.unwrapped
+    names = [name for name, _ in u.segmentation_names().values()]
+    for pattern, order in u.symmetries.items():
+        assert order >= 0 and order != 1, f"{pattern}: order {order} (0 for any turn, else at least 2)"
+        assert any(u.symmetry_of(name) == order for name in names), f"{pattern} names no object of the scene"
+
+
 def test_holding_still_never_succeeds_and_nothing_drifts(env):
     env.reset(seed=0)
     start = _movable_coordinates(env)

@@ -5,8 +5,15 @@ from __future__ import annotations
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
+from typing import Literal
 
 from manilong_ms.policy.base import Action, Policy
+
+Estimator = Literal["learned", "registration", "hybrid"]
+ESTIMATORS: tuple[str, ...] = Estimator.__args__
+"""pose estimators (``--matcher``): how a routed region is found in the live cloud: the learned matcher and
+weighted Procrustes (the paper's), geometric registration (``manilong_ms.registration``), or registration started
+where the learned matcher puts the region"""
 
 POLICIES = ("manilong", "imop", "replay", "oracle")
 PRIVILEGED = ("oracle",)
@@ -14,10 +21,14 @@ PRIVILEGED = ("oracle",)
 
 
 def policy_factory(
-    policy: str, checkpoint: Path | None = None, positioning: bool = True, decompose: str = "rules"
+    policy: str,
+    checkpoint: Path | None = None,
+    positioning: bool = True,
+    decompose: str = "rules",
+    estimator: str = "learned",
 ) -> Callable[[], Policy]:
     """A picklable constructor of ``policy`` (what evaluation workers call); CHECKPOINT holds region/, matcher/
-    and router/ runs (default: the committed tiny models)."""
+    and router/ runs (default: the committed tiny models); ``estimator``: ManiLong-Shot's pose estimator."""
     from manilong_ms.policy.imop import ImopPolicy
     from manilong_ms.policy.manilong import ManiLongShotPolicy
     from manilong_ms.policy.oracle import OraclePolicy
@@ -33,7 +44,7 @@ def policy_factory(
     runs = {n: Path(checkpoint) / n for n in networks} if checkpoint else {}
     if policy == "imop":
         return partial(ImopPolicy, **runs)
-    return partial(ManiLongShotPolicy, **runs, positioning=positioning, decompose=decompose)
+    return partial(ManiLongShotPolicy, **runs, positioning=positioning, decompose=decompose, estimator=estimator)
 
 
-__all__ = ["POLICIES", "PRIVILEGED", "Action", "Policy", "policy_factory"]
+__all__ = ["ESTIMATORS", "Estimator", "POLICIES", "PRIVILEGED", "Action", "Policy", "policy_factory"]

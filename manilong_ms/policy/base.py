@@ -33,7 +33,7 @@ class Action:
     """the demo decision frame the action was derived from (diagnostics)"""
 
 
-PERCEPTION = ("region", "routing", "matching", "procrustes")
+PERCEPTION = ("region", "routing", "matching", "procrustes", "registration")
 """the parts of a learned policy's perception that ``Policy.perception`` times"""
 
 

@@ -12,18 +12,22 @@ sent unseen long-horizon demos there at their first decisions.)
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 import torch
 
 from manilong_ms.demos import Demo
 from manilong_ms.models.routing import robot_state
 from manilong_ms.observation import Observation
+from manilong_ms.policy import ESTIMATORS, Estimator
 from manilong_ms.policy.base import PERCEPTION, Action, Policy, demo_table, observation_row
+from manilong_ms.registration import RegionRegistration, RegistrationConfig, register_region
 from manilong_ms.train.checkpoint import default_run, load_model
 from manilong_ms.train.data import PHASES, demo_signals
 from manilong_ms.train.objectives import frame_clouds, previous_collision
@@ -31,6 +35,12 @@ from manilong_ms.vlm import VLMConfig, decompose_vlm
 
 MIN_REGION_POINTS = 16
 """a predicted region smaller than this is replaced by the region head's most probable points"""
+ORDER_PRIOR = 0.9
+"""routing's prior probability of the demo frame after the last executed one: the live episode walks through the
+demonstration, and the router's scores move it elsewhere only with strong evidence"""
+EMPTY_GRASP_BELOW = 0.001
+"""m: a gripper commanded closed whose fingers are nearer than this holds nothing (the grasp missed): closed on
+nothing they meet (0 m); on a cup's wall they stay 1.8 mm apart"""
 
 
 def _identity(n: int) -> torch.Tensor:
@@ -51,9 +61,14 @@ class ManiLongShotPolicy(Policy):
         decompose: Literal["rules", "vlm"] = "rules",
         vlm: VLMConfig | None = None,
         device: str = "cpu",
+        estimator: Estimator = "learned",
+        registration: RegistrationConfig | None = None,
     ):
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"unknown pose estimator {estimator!r}; they are {', '.join(ESTIMATORS)}")
         self.device = torch.device(device)
         self.positioning, self.decompose, self.vlm = positioning, decompose, vlm or VLMConfig()
+        self.estimator, self.registration = estimator, registration or RegistrationConfig()
         _, self.region_net, region_cfg = load_model(region or default_run("region"), device, "region")
         _, self.matcher_net, matcher_cfg = load_model(matcher or default_run("matcher"), device, "matcher")
         self.points = dict(region=region_cfg["points"], matcher=matcher_cfg["points"])
@@ -64,6 +79,8 @@ class ManiLongShotPolicy(Policy):
             self.name += "-no-positioning"
         if decompose == "vlm":
             self.name += "-vlm"
+        if estimator != "learned":
+            self.name += f"-{estimator}"
 
     @contextmanager
     def _timed(self, part: str) -> Iterator[None]:
@@ -101,7 +118,7 @@ class ManiLongShotPolicy(Policy):
         if self.routes:
             self.route_demo = self._clouds(torch.arange(k), self.points["router"]).points
             self.route_state = robot_state(self.demo["qpos"], self.demo["step"]).to(self.device)
-        self.decision, self.gripper_open, self.last_collision = 0, True, True
+        self.decision, self.gripper_open, self.last_collision, self.last_step = 0, True, True, -1
 
     def route(self, obs: Observation) -> int | None:
         """The demo frame to imitate at this decision (None: the demo is done)."""
@@ -110,7 +127,36 @@ class ManiLongShotPolicy(Policy):
         live_route = frame_clouds(row, collision, _identity(1), self.points["router"], self.device)
         state = robot_state(row["qpos"], torch.tensor([self.decision])).to(self.device)
         logits = self.router_net(self.route_demo, self.route_state, live_route.points, state)[0]
-        return int(logits[: self.steps - 1].argmax())
+        return int((logits[: self.steps - 1].log_softmax(-1) + self.route_prior(obs.gripper_opening)).argmax())
+
+    def route_prior(self, gripper_opening: float) -> torch.Tensor:
+        """Log prior over the demo frames routing chooses from (all but the last): ``ORDER_PRIOR`` on the frame
+        after the last executed one, the rest shared evenly; frames whose gripper state (open or closed before the
+        frame) differs from the live one are ruled out, as an open gripper cannot be carrying anything; a grasp
+        that closed on nothing (``EMPTY_GRASP_BELOW``) goes back to the approach of that pick."""
+        n = self.steps - 1
+        prior = torch.full((n,), math.log((1 - ORDER_PRIOR) / max(n - 1, 1)))
+        prior[min(self.last_step + 1, n - 1)] = math.log(ORDER_PRIOR)
+        if not self.gripper_open and gripper_opening < EMPTY_GRASP_BELOW:
+            only = torch.full((n,), -math.inf)
+            only[self.approach_before(self.last_step)] = 0.0
+            return only
+        ruled_out = (self.demo["gripper_open"][:n] > 0.5) != self.gripper_open
+        if ruled_out.all():  # a gripper state the demonstration never shows: the order alone
+            return prior
+        return prior.masked_fill(ruled_out, -math.inf)
+
+    def approach_before(self, k: int) -> int:
+        """The demo frame that starts the pick which frame ``k`` belongs to: the last collision-checked motion (the
+        approach, planned around the scene) before the frame whose action closes the gripper; 0 when none."""
+        closing = [
+            j
+            for j in range(max(k, 0) + 1)
+            if self.demo["gripper_open"][j] > 0.5 and self.demo["action_gripper_open"][j] < 0.5
+        ]
+        before = closing[-1] if closing else max(k, 0)
+        approaches = [j for j in range(before) if bool(self.demo["collision"][j])]
+        return approaches[-1] if approaches else 0
 
     @torch.no_grad()
     def act(self, obs: Observation) -> Action | None:
@@ -123,14 +169,24 @@ class ManiLongShotPolicy(Policy):
         self.decision += 1
         pm = self.points["matcher"]
         collision = torch.tensor([self.last_collision])
-        with self._timed("matching"):
-            region = self._clouds(torch.tensor([k]), pm, self.regions[k : k + 1, :pm])
-            live = frame_clouds(observation_row(obs, self.gripper_open, pm), collision, _identity(1), pm, self.device)
-            match = self.matcher_net(region.points, live.points)
-        with self._timed("procrustes"):
-            pose = match.pose(self.demo["action"][k : k + 1].float().to(self.device))
+        action_k = self.demo["action"][k].double().numpy()
+        learned = None
+        if self.estimator != "registration":
+            with self._timed("matching"):
+                region = self._clouds(torch.tensor([k]), pm, self.regions[k : k + 1, :pm])
+                live = frame_clouds(
+                    observation_row(obs, self.gripper_open, pm), collision, _identity(1), pm, self.device
+                )
+                match = self.matcher_net(region.points, live.points)
+            with self._timed("procrustes"):
+                pose = match.pose(self.demo["action"][k : k + 1].float().to(self.device))
+            target = pose.transform[0].double().cpu().numpy()
+            learned = target @ np.linalg.inv(action_k)
+        if self.estimator != "learned":
+            with self._timed("registration"):
+                target = self.register(k, obs, learned).transform @ action_k
         action = Action(
-            pose=pose.transform[0].double().cpu().numpy(),
+            pose=target,
             gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
             collision=bool(self.demo["collision"][k]),
             demo_step=k,
@@ -138,7 +194,21 @@ class ManiLongShotPolicy(Policy):
         self.follow(action)
         return action
 
+    def register(self, k: int, obs: Observation, learned: np.ndarray | None) -> RegionRegistration:
+        """Geometric registration of demo frame ``k``'s predicted region onto the live cloud; ``learned`` (the
+        learned matcher's motion, for ``hybrid``) places the search where it puts the region."""
+        demo_xyz = self.demo["xyz"][k].double().numpy()
+        region = demo_xyz[: self.regions.shape[1]][self.regions[k].numpy()]
+        places = None
+        if learned is not None:
+            pivot = region.mean(0)
+            places = [learned[:3, :3] @ pivot + learned[:3, 3]]
+        self.last_registration = register_region(region, demo_xyz, np.asarray(obs.xyz), self.registration, places)
+        return self.last_registration
+
     def follow(self, action: Action) -> None:
         """Takes ``action`` as what was executed at this decision: its gripper command and collision flag are the
         next decision's input features (an oracle-driven diagnosis executes other actions than this policy's)."""
         self.gripper_open, self.last_collision = action.gripper_open, action.collision
+        if action.demo_step is not None:
+            self.last_step = action.demo_step

@@ -51,6 +51,7 @@ class StackBlocksEnv(ManiLongEnv):
     num_interactions = 12
     in_slice = True
     variation_names = COLOR_NAMES
+    symmetries = {"*_cube_*": 4, "target_pad": 4}
 
     def _load_task(self, options: dict):
         self.pad = build_pad(self.scene, "target_pad", PAD_HALF, (0.1, 0.7, 0.2))

@@ -66,6 +66,7 @@ class StackCupsEnv(ManiLongEnv):
     num_interactions = 6
     in_slice = True
     variation_names = COLOR_NAMES
+    symmetries = {"cup_*": 0}
 
     def _load_task(self, options: dict):
         self.cups = [build_cup(self.scene, f"cup_{k}") for k in (1, 2, 3)]

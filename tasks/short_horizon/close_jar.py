@@ -66,6 +66,7 @@ class CloseJarEnv(ManiLongEnv):
     num_interactions = 3
     in_slice = True
     variation_names = COLOR_NAMES
+    symmetries = {"jar_*": 0}
 
     def _load_task(self, options: dict):
         self.jars = [build_jar(self.scene, f"jar_{k}") for k in range(NUM_JARS)]

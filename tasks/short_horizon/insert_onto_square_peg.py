@@ -85,6 +85,7 @@ class InsertOntoSquarePegEnv(ManiLongEnv):
     level = "SH"
     num_interactions = 3
     variation_names = COLOR_NAMES
+    symmetries = {"square_ring": 4, "*_peg*": 4}
 
     def _load_task(self, options: dict):
         self.stand_base = build_stand_base(self.scene)

@@ -94,6 +94,7 @@ class LightBulbInEnv(ManiLongEnv):
     level = "SH"
     num_interactions = 3
     variation_names = COLOR_NAMES
+    symmetries = {"light_bulb_*": 0, "bulb_holder_*": 0, "lamp": 0}
 
     def _load_task(self, options: dict):
         self.lamp = build_lamp(self.scene, "lamp")

@@ -81,6 +81,7 @@ class PlaceShapeInShapeSorterEnv(ManiLongEnv):
     level = "SH"
     num_interactions = 3
     variation_names = ("cube", "cylinder", "triangular prism", "star", "moon")
+    symmetries = {"cube": 4, "cylinder": 0}
 
     def _load_task(self, options: dict):
         self.sorter = build_sorter(self.scene)

@@ -96,6 +96,7 @@ class PlaceWineAtRackLocationEnv(ManiLongEnv):
     level = "SH"
     num_interactions = 3
     variation_names = SLOT_NAMES
+    symmetries = {"wine_bottle": 0}
 
     def _load_task(self, options: dict):
         self.rack = build_wine_rack(self.scene, "wine_rack")

@@ -131,6 +131,7 @@ class PutGroceriesInCupboardEnv(ManiLongEnv):
     level = "SH"
     num_interactions = 3
     variation_names = tuple(g.name.replace("_", " ") for g in GROCERIES)
+    symmetries = {g.name: 0 for g in GROCERIES if g.cylinder}
 
     def _load_task(self, options: dict):
         self.cupboard = build_cupboard(self.scene, "cupboard", CUPBOARD)

@@ -107,6 +107,7 @@ class PutMoneyInSafeEnv(ManiLongEnv):
     level = "SH"
     num_interactions = 3
     variation_names = SHELF_NAMES
+    symmetries = {"money": 2}
 
     def _load_task(self, options: dict):
         self.safe = build_safe(self.scene, "safe")

@@ -1,0 +1,116 @@
+"""Geometric registration of a demo region onto the live cloud (``manilong_ms.registration``), on synthetic
+table-top scenes of box-shaped objects seen from all sides."""
+
+import math
+
+import numpy as np
+import pytest
+
+from manilong_ms.registration import RegistrationConfig, four_dof, register_region
+
+
+def box_points(center, half, rng, n=600, yaw=0.0) -> np.ndarray:
+    """Points on the visible surfaces (all but the bottom) of a box standing on the table."""
+    half = np.asarray(half, dtype=np.float64)
+    faces = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            if axis == 2 and sign < 0:
+                continue
+            p = rng.uniform(-1, 1, (n // 5, 3)) * half
+            p[:, axis] = sign * half[axis]
+            faces.append(p)
+    p = np.concatenate(faces)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return p @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + np.asarray(center)
+
+
+def l_shape(center, rng, yaw=0.0) -> np.ndarray:
+    """An L of two boxes: no symmetry about the vertical."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    arm = np.array([0.04 * c, 0.04 * s, 0.0])
+    return np.concatenate(
+        [
+            box_points(center, (0.05, 0.015, 0.02), rng, yaw=yaw),
+            box_points(center + arm + [0, 0, 0.02], (0.01, 0.015, 0.02), rng, yaw=yaw),
+        ]
+    )
+
+
+def moved(points: np.ndarray, yaw: float, shift, pivot) -> tuple[np.ndarray, np.ndarray]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = np.asarray(pivot) + np.asarray(shift) - T[:3, :3] @ np.asarray(pivot)
+    return points @ T[:3, :3].T + T[:3, 3], T
+
+
+def errors(T: np.ndarray, truth: np.ndarray, pivot) -> tuple[float, float]:
+    """cm at the pivot, degrees."""
+    cm = 100 * float(np.linalg.norm((T - truth)[:3, :3] @ pivot + (T - truth)[:3, 3]))
+    deg = math.degrees(math.acos(np.clip((np.trace(T[:3, :3].T @ truth[:3, :3]) - 1) / 2, -1, 1)))
+    return cm, deg
+
+
+@pytest.mark.parametrize(
+    "yaw, shift", [(0.4, (0.05, -0.03, 0.0)), (-2.5, (-0.25, 0.2, 0.0)), (math.pi, (0.3, 0.0, 0.0))]
+)
+def test_a_region_is_found_wherever_it_moved_and_however_it_turned(yaw, shift):
+    rng = np.random.default_rng(0)
+    region = l_shape(np.array([0.1, 0.0, 0.02]), rng)
+    others = np.concatenate(
+        [
+            box_points([-0.15, 0.2, 0.03], (0.03, 0.03, 0.03), rng),
+            box_points([0.0, -0.25, 0.05], (0.02, 0.04, 0.05), rng),
+        ]
+    )
+    demo = np.concatenate([region, others])
+    pivot = region.mean(0)
+    live_region, truth = moved(l_shape(np.array([0.1, 0.0, 0.02]), rng), yaw, shift, pivot)  # resampled points
+    live = np.concatenate([live_region + rng.normal(0, 0.001, live_region.shape), others])
+    result = register_region(region, demo, live)
+    cm, deg = errors(result.transform, truth, pivot)
+    assert cm < 0.5 and deg < 2.0, (cm, deg)
+    assert result.fitness > 0.9 and result.candidates >= 3
+
+
+def test_of_two_identical_objects_the_one_that_moved_least_is_chosen():
+    rng = np.random.default_rng(1)
+    center = np.array([0.0, 0.0, 0.02])
+    region = l_shape(center, rng)
+    near, truth = moved(l_shape(center, rng), 0.1, (0.03, 0.02, 0.0), region.mean(0))
+    far, _ = moved(l_shape(center, rng), 0.1, (0.0, 0.25, 0.0), region.mean(0))
+    result = register_region(region, region, np.concatenate([near, far]))
+    cm, deg = errors(result.transform, truth, region.mean(0))
+    assert cm < 0.5 and deg < 2.0, (cm, deg)
+
+
+def test_a_symmetric_object_takes_the_least_turn_that_fits():
+    """A square block turned by 100 degrees fits equally at 10 degrees: that one is chosen."""
+    rng = np.random.default_rng(2)
+    region = box_points([0.0, 0.0, 0.025], (0.025, 0.025, 0.025), rng)
+    live, _ = moved(
+        box_points([0.0, 0.0, 0.025], (0.025, 0.025, 0.025), rng), math.radians(100), (0.04, 0.0, 0.0), region.mean(0)
+    )
+    result = register_region(region, region, live)
+    _, least = moved(region, math.radians(10), (0.04, 0.0, 0.0), region.mean(0))
+    cm, deg = errors(result.transform, least, region.mean(0))
+    assert cm < 0.5 and deg < 3.0, (cm, deg)
+
+
+def test_four_dof_keeps_the_yaw_and_the_pivot():
+    T = np.eye(4)
+    roll = math.radians(8)
+    T[:3, :3] = np.array([[math.cos(0.3), -math.sin(0.3), 0], [math.sin(0.3), math.cos(0.3), 0], [0, 0, 1]]) @ np.array(
+        [[1, 0, 0], [0, math.cos(roll), -math.sin(roll)], [0, math.sin(roll), math.cos(roll)]]
+    )
+    T[:3, 3] = [0.1, -0.2, 0.05]
+    pivot = np.array([0.3, 0.1, 0.02])
+    P = four_dof(T, pivot)
+    assert np.allclose(P[2, :3], [0, 0, 1]) and math.atan2(P[1, 0], P[0, 0]) == pytest.approx(0.3, abs=1e-3)
+    assert np.allclose(P[:3, :3] @ pivot + P[:3, 3], T[:3, :3] @ pivot + T[:3, 3])
+
+
+def test_empty_clouds_are_refused_by_name():
+    with pytest.raises(ValueError, match="region has 0"):
+        register_region(np.zeros((0, 3)), np.zeros((5, 3)), np.ones((5, 3)), RegistrationConfig())

@@ -1,0 +1,83 @@
+"""ManiLong-Shot's routing follows the demonstration: the router's scores combined with the demo's order and the
+gripper's state (``ManiLongShotPolicy.route_prior``)."""
+
+import numpy as np
+import pytest
+import torch
+
+from manilong_ms.demos import load_demo
+from manilong_ms.geometry import pose_matrix
+from manilong_ms.observation import Observation
+from manilong_ms.policy.base import Action
+
+TASK = "ManiLong-CloseJar-v1"
+
+
+@pytest.fixture(scope="module")
+def policy(oneshot_data):
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+
+    demo = load_demo(oneshot_data(TASK) / TASK / "oneshot" / "episode_000000.h5")
+    policy = ManiLongShotPolicy()
+    policy.reset(demo)
+    policy.demo_record = demo
+    return policy
+
+
+def _observation(demo, k: int, opening: float) -> Observation:
+    frame, step = demo.decisions[k], demo.decisions[k]["step"]
+    return Observation(
+        xyz=frame["xyz"],
+        rgb=frame["rgb"],
+        qpos=demo.robot["qpos"][step],
+        tcp_pose=pose_matrix(torch.from_numpy(demo.robot["tcp_pose"][step]).double()).numpy(),
+        gripper_opening=opening,
+    )
+
+
+def _executed(policy, k: int, gripper_open: bool) -> None:
+    policy.follow(
+        Action(np.eye(4), gripper_open=gripper_open, collision=bool(policy.demo["collision"][k]), demo_step=k)
+    )
+
+
+def _closing_frame(policy) -> int:
+    table = policy.demo
+    return next(j for j in range(len(table)) if table["gripper_open"][j] > 0.5 > table["action_gripper_open"][j])
+
+
+@torch.no_grad()
+def test_routing_walks_through_the_demonstration_in_order(policy):
+    demo = policy.demo_record
+    policy.reset(demo)
+    routed = []
+    for k in range(policy.steps - 1):
+        routed.append(
+            policy.route(_observation(demo, k, float(demo.robot["gripper_opening"][demo.decisions[k]["step"]])))
+        )
+        _executed(policy, k, bool(policy.demo["action_gripper_open"][k] > 0.5))
+    assert routed == list(range(policy.steps - 1))
+
+
+def test_an_open_gripper_is_never_routed_to_a_frame_that_carries(policy):
+    policy.reset(policy.demo_record)
+    closing = _closing_frame(policy)
+    # the gripper closed at the demo's grasp, then (say) the object slipped and the gripper was opened again
+    _executed(policy, closing, gripper_open=True)
+    prior = policy.route_prior(0.08)
+    allowed = torch.isfinite(prior)
+    assert allowed.any()
+    assert bool((policy.demo["gripper_open"][: policy.steps - 1][allowed] > 0.5).all())
+    assert not bool(allowed[closing + 1]), "the frame after the grasp carries the lid: not with an open gripper"
+
+
+def test_a_grasp_that_closed_on_nothing_goes_back_to_the_approach(policy):
+    policy.reset(policy.demo_record)
+    closing = _closing_frame(policy)
+    _executed(policy, closing, gripper_open=False)
+    held = policy.route_prior(0.0018)  # the fingers on a cup's 1.8 mm wall
+    assert int(held.argmax()) == closing + 1, "holding something, however thin: on to the next frame"
+    missed = policy.route_prior(0.0)
+    approach = policy.approach_before(closing)
+    assert approach < closing and bool(policy.demo["collision"][approach])
+    assert int(missed.argmax()) == approach and torch.isinf(missed).sum() == len(missed) - 1
