@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
+from scipy.spatial import cKDTree
 
 _ICP = o3d.pipelines.registration
 
@@ -47,6 +48,9 @@ class RegistrationConfig:
     """ICP's correspondence distance for the region"""
     inlier: float = 0.006
     """a region point with a live point this near after registration is an inlier (fitness)"""
+    color: float = 0.25
+    """... and, where both clouds have colours, that live point's RGB (0-1) within this (Euclidean): a cube of
+    another colour is not the same cube"""
     tie: float = 0.05
     """hypotheses whose fitness is within this of the best are equally good"""
     turn_cost: float = 0.05
@@ -70,9 +74,32 @@ class RegionRegistration:
     """candidate places tried"""
 
 
-def _cloud(xyz: np.ndarray, voxel: float) -> o3d.geometry.PointCloud:
+def _cloud(xyz: np.ndarray, voxel: float, rgb: np.ndarray | None = None) -> o3d.geometry.PointCloud:
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, dtype=np.float64)))
+    if rgb is not None:
+        pcd.colors = o3d.utility.Vector3dVector(np.asarray(rgb, dtype=np.float64) / 255.0)
     return pcd.voxel_down_sample(voxel) if voxel > 0 else pcd
+
+
+class _Live:
+    """The live cloud with a KD-tree, for fitness: which share of a moved cloud lands on it (same colour)."""
+
+    def __init__(self, pcd: o3d.geometry.PointCloud, cfg: RegistrationConfig):
+        self.pcd, self.cfg = pcd, cfg
+        self.xyz, self.rgb = np.asarray(pcd.points), np.asarray(pcd.colors) if pcd.has_colors() else None
+        self.tree = cKDTree(self.xyz)
+
+    def fitness(self, source: o3d.geometry.PointCloud, T: np.ndarray) -> tuple[float, float]:
+        """(fitness, inlier RMSE) of ``source`` moved by ``T``."""
+        xyz = np.asarray(source.points) @ T[:3, :3].T + T[:3, 3]
+        distance, index = self.tree.query(xyz, distance_upper_bound=self.cfg.inlier)
+        inlier = np.isfinite(distance)
+        if self.rgb is not None and source.has_colors():
+            colors = np.asarray(source.colors)
+            inlier[inlier] &= np.linalg.norm(self.rgb[index[inlier]] - colors[inlier], axis=1) <= self.cfg.color
+        if not inlier.any():
+            return 0.0, 0.0
+        return float(inlier.mean()), float(np.sqrt(np.mean(distance[inlier] ** 2)))
 
 
 def _yaw_about(yaw: float, pivot: np.ndarray, to: np.ndarray) -> np.ndarray:
@@ -95,13 +122,6 @@ def motion_cost(T: np.ndarray, pivot: np.ndarray, turn_cost: float) -> float:
     """How far ``T`` moves the region: its centroid's translation plus ``turn_cost`` metres per radian of turn."""
     angle = math.acos(float(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0)))
     return float(np.linalg.norm(T[:3, :3] @ pivot + T[:3, 3] - pivot)) + turn_cost * angle
-
-
-def _fitness(
-    source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T: np.ndarray, inlier: float
-) -> tuple[float, float]:
-    result = _ICP.evaluate_registration(source, target, inlier, T)
-    return float(result.fitness), float(result.inlier_rmse)
 
 
 def _icp(source, target, T: np.ndarray, distance: float, pivot: np.ndarray) -> np.ndarray:
@@ -135,28 +155,36 @@ def register_region(
     live_xyz: np.ndarray,
     cfg: RegistrationConfig = RegistrationConfig(),
     places: list[np.ndarray] | None = None,
+    region_rgb: np.ndarray | None = None,
+    demo_rgb: np.ndarray | None = None,
+    live_rgb: np.ndarray | None = None,
 ) -> RegionRegistration:
     """Registers the region (its points in the demo frame, ``region_xyz`` (n, 3)) onto the live cloud
-    (``live_xyz`` (m, 3)), its context taken from the demo frame's whole cloud ``demo_xyz``. ``places``: where
-    to look for the region's centroid (default: where it was in the demo, and every live segment that could hold
-    it)."""
+    (``live_xyz`` (m, 3)), its context taken from the demo frame's whole cloud ``demo_xyz``; with the clouds'
+    colours (uint8 RGB, all three or none), inliers must also match in colour. ``places``: where to look for the
+    region's centroid (default: where it was in the demo, and every live segment that could hold it)."""
     if len(region_xyz) == 0 or len(live_xyz) == 0:
         raise ValueError(f"registration needs points: the region has {len(region_xyz)}, the live cloud {len(live_xyz)}")
-    region = _cloud(region_xyz, cfg.voxel)
+    colored = region_rgb is not None and demo_rgb is not None and live_rgb is not None
+    region = _cloud(region_xyz, cfg.voxel, region_rgb if colored else None)
     pivot = np.asarray(region.points).mean(0)
-    demo = _cloud(demo_xyz, 0.0)
     tree = o3d.geometry.KDTreeFlann(region)
-    near = [tree.search_radius_vector_3d(p, cfg.context)[0] > 0 for p in demo.points]
-    context = _cloud(np.concatenate([region_xyz, np.asarray(demo_xyz)[near]]), cfg.voxel)
-    live = _cloud(live_xyz, cfg.voxel)
+    near = np.array([tree.search_radius_vector_3d(p, cfg.context)[0] > 0 for p in np.asarray(demo_xyz, np.float64)])
+    context = _cloud(
+        np.concatenate([region_xyz, np.asarray(demo_xyz)[near]]),
+        cfg.voxel,
+        np.concatenate([region_rgb, np.asarray(demo_rgb)[near]]) if colored else None,
+    )
+    live = _Live(_cloud(live_xyz, cfg.voxel, live_rgb if colored else None), cfg)
     extent = float(np.linalg.norm(np.ptp(np.asarray(region.points), axis=0)))
     if places is None:
-        places = [pivot, *candidate_places(live, extent, cfg)]
+        places = [pivot, *candidate_places(live.pcd, extent, cfg)]
     coarse = []
     for place in places:
         for i in range(cfg.yaws):
-            T = _icp(context, live, _yaw_about(2 * math.pi * i / cfg.yaws, pivot, place), cfg.coarse_distance, pivot)
-            coarse.append((_fitness(context, live, T, cfg.inlier)[0], T))
+            start = _yaw_about(2 * math.pi * i / cfg.yaws, pivot, place)
+            T = _icp(context, live.pcd, start, cfg.coarse_distance, pivot)
+            coarse.append((live.fitness(context, T)[0], T))
     best_context = max(h[0] for h in coarse)
     # the refined hypotheses: the context's equals, least motion first, as many as ``refine``, and the best fit
     equals = sorted(
@@ -164,8 +192,8 @@ def register_region(
     )
     hypotheses = []
     for context_fitness, T in [*equals[: cfg.refine], max(coarse, key=lambda h: h[0])]:
-        T = _icp(region, live, T, cfg.fine_distance, pivot)
-        fitness, rmse = _fitness(region, live, T, cfg.inlier)
+        T = _icp(region, live.pcd, T, cfg.fine_distance, pivot)
+        fitness, rmse = live.fitness(region, T)
         hypotheses.append((fitness, context_fitness >= best_context - cfg.tie, rmse, T))
     best = max(h[0] for h in hypotheses)
     equal = [h for h in hypotheses if h[0] >= best - cfg.tie and h[1]] or [max(hypotheses, key=lambda h: h[0])]

@@ -114,3 +114,21 @@ def test_four_dof_keeps_the_yaw_and_the_pivot():
 def test_empty_clouds_are_refused_by_name():
     with pytest.raises(ValueError, match="region has 0"):
         register_region(np.zeros((0, 3)), np.zeros((5, 3)), np.ones((5, 3)), RegistrationConfig())
+
+
+def test_a_same_shape_object_of_another_colour_is_not_the_region():
+    """StackBlocks' distractors: cubes like the target's but of another colour; the nearer one is the distractor."""
+    rng = np.random.default_rng(3)
+    half = (0.02, 0.02, 0.02)
+    region = box_points([0.0, 0.0, 0.02], half, rng)
+    red, green = np.array([200, 30, 30]), np.array([30, 180, 40])
+    distractor, _ = moved(box_points([0.0, 0.0, 0.02], half, rng), 0.0, (0.03, 0.0, 0.0), region.mean(0))
+    target, truth = moved(box_points([0.0, 0.0, 0.02], half, rng), 0.2, (-0.15, 0.1, 0.0), region.mean(0))
+    live = np.concatenate([distractor, target])
+    live_rgb = np.concatenate([np.tile(green, (len(distractor), 1)), np.tile(red, (len(target), 1))])
+    region_rgb = np.tile(red, (len(region), 1))
+    result = register_region(region, region, live, region_rgb=region_rgb, demo_rgb=region_rgb, live_rgb=live_rgb)
+    cm, _ = errors(result.transform, truth, region.mean(0))
+    assert cm < 0.5 and result.fitness > 0.9, cm
+    blind = register_region(region, region, live)  # without colours the nearer cube is as good a fit
+    assert errors(blind.transform, truth, region.mean(0))[0] > 10.0

@@ -197,13 +197,16 @@ class ManiLongShotPolicy(Policy):
     def register(self, k: int, obs: Observation, learned: np.ndarray | None) -> RegionRegistration:
         """Geometric registration of demo frame ``k``'s predicted region onto the live cloud; ``learned`` (the
         learned matcher's motion, for ``hybrid``) places the search where it puts the region."""
-        demo_xyz = self.demo["xyz"][k].double().numpy()
-        region = demo_xyz[: self.regions.shape[1]][self.regions[k].numpy()]
+        demo_xyz, demo_rgb = self.demo["xyz"][k].double().numpy(), self.demo["rgb"][k].numpy()
+        mask = self.regions[k].numpy()
+        region, region_rgb = demo_xyz[: len(mask)][mask], demo_rgb[: len(mask)][mask]
         places = None
         if learned is not None:
             pivot = region.mean(0)
             places = [learned[:3, :3] @ pivot + learned[:3, 3]]
-        self.last_registration = register_region(region, demo_xyz, np.asarray(obs.xyz), self.registration, places)
+        self.last_registration = register_region(
+            region, demo_xyz, np.asarray(obs.xyz), self.registration, places, region_rgb, demo_rgb, np.asarray(obs.rgb)
+        )
         return self.last_registration
 
     def follow(self, action: Action) -> None:
