@@ -334,7 +334,7 @@ def run_batch(batch, planners: PlannerPool, policies: list, demo, task: str, epi
             for k in live:
                 try:
                     obs, seg = observations[k]
-                    action = policies[k].act(obs, seg) if policies[k].privileged else policies[k].act(obs)
+                    action = policies[k].act(obs, seg if policies[k].privileged else None)
                 except Exception as err:
                     end(k, _crash(err))
                     continue

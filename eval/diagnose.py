@@ -121,7 +121,8 @@ class Shadowed(Policy):
             masks[j] = torch.from_numpy(np.isin(frame["seg"][: masks.shape[1]], ids))
         return masks
 
-    def act(self, obs: Observation, seg: Segmentation) -> Action | None:
+    def act(self, obs: Observation, segmentation: Segmentation | None = None) -> Action | None:
+        seg = segmentation
         k = self.oracle.decision
         action = self.oracle.act(obs, seg)
         if action is None:

@@ -527,13 +527,13 @@ def evaluate(
         wandb_mode: wandb logging (offline runs go to OUT/wandb).
     """
     from manilong_ms.eval.rollout import Protocol, evaluate_policy, one_shot_demos
-    from manilong_ms.policy import policy_factory
+    from manilong_ms.policy import PolicyOptions, policy_factory
 
     chosen = _chosen_tasks(tasks, suite)
     if num_envs > 0 and backend == "cuda" and not torch.cuda.is_available():
         raise UsageError("--backend cuda: no CUDA device on this machine (use --backend cpu or auto)")
     demos = {task: one_shot_demos(data, task, all_variations) for task in chosen}
-    make = policy_factory(policy, checkpoint, positioning, decompose, matcher)
+    make = policy_factory(policy, PolicyOptions(checkpoint, positioning, decompose, matcher))
     config = dict(
         policy=policy,
         checkpoint=str(checkpoint) if checkpoint else "default",
@@ -590,11 +590,11 @@ def diagnose(
     from manilong_ms.eval.diagnose import diagnose as run
     from manilong_ms.eval.diagnose import render_diagnosis
     from manilong_ms.eval.rollout import Protocol, one_shot_demos
-    from manilong_ms.policy import policy_factory
+    from manilong_ms.policy import PolicyOptions, policy_factory
 
     chosen = _chosen_tasks(tasks, suite)
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
-    make = policy_factory(policy, checkpoint, positioning, estimator=matcher)
+    make = policy_factory(policy, PolicyOptions(checkpoint, positioning, estimator=matcher))
     config = dict(
         policy=policy,
         checkpoint=str(checkpoint) if checkpoint else "default",

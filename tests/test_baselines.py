@@ -16,6 +16,7 @@ from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import policy_factory
 from manilong_ms.policy.imop import ImopPolicy, keyframe_decisions
 from manilong_ms.policy.oracle import OraclePolicy
+from manilong_ms.policy.replay import ReplayPolicy
 
 STACK, DRAWER = "ManiLong-StackBlocks-v1", "ManiLong-PutItemInDrawer-v1"
 
@@ -45,6 +46,20 @@ def test_policies_are_known_by_name_and_unknown_ones_are_rejected():
     assert not ImopPolicy.privileged and not ImopPolicy.routes
     with pytest.raises(ValueError, match="unknown policy 'perfect'"):
         policy_factory("perfect")
+
+
+def test_the_registry_is_the_one_list_of_policies():
+    from manilong_ms.policy import POLICIES, PRIVILEGED, PolicyOptions, register_policy
+    from manilong_ms.policy.base import POLICY_CLASSES
+
+    assert POLICIES == tuple(POLICY_CLASSES) and set(POLICIES) >= {"manilong", "imop", "replay", "oracle"}
+    assert PRIVILEGED == ("oracle",)
+    with pytest.raises(ValueError, match="'replay' is already registered"):
+        register_policy(type("Again", (ReplayPolicy,), {"name": "replay"}))
+    make = policy_factory("manilong", PolicyOptions(positioning=False, estimator="registration"))
+    assert make.keywords == dict(positioning=False, decompose="rules", estimator="registration")
+    with pytest.raises(TypeError, match="privileged"):
+        OraclePolicy().act(None)
 
 
 @pytest.mark.slow

@@ -32,7 +32,7 @@ class GripperInputs(ManiLongShotPolicy):
         super().reset(demo)
         self.inputs = []
 
-    def act(self, obs):
+    def act(self, obs, segmentation=None):
         self.inputs.append(self.gripper_open)
         return super().act(obs)
 

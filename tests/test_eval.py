@@ -41,7 +41,7 @@ class GarbagePolicy(Policy):
     def reset(self, demo):
         self.calls = 0
 
-    def act(self, obs):
+    def act(self, obs, segmentation=None):
         self.calls += 1
         pose = np.eye(4)
         pose[:3, 3] = [5.0, 5.0, 5.0] if self.calls == 1 else np.nan
@@ -55,7 +55,7 @@ class SpyPolicy(ReplayPolicy):
         super().reset(demo)
         self.seen = []
 
-    def act(self, obs):
+    def act(self, obs, segmentation=None):
         self.seen.append(obs)
         return super().act(obs)
 

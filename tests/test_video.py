@@ -155,7 +155,7 @@ def test_the_rollout_loop_tells_the_recorder_each_decision():
         def reset(self, demo):
             pass
 
-        def act(self, obs):
+        def act(self, obs, segmentation=None):
             self.seen.append(Batch.env.decision)
             return Action(np.eye(4), True, True) if len(self.seen) < 4 else None
 

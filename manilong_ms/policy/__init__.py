@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import partial
-from pathlib import Path
 from typing import Literal
 
-from manilong_ms.policy.base import Action, Policy
+from manilong_ms.policy.base import POLICY_CLASSES, Action, Policy, PolicyOptions, register_policy
 
 Estimator = Literal["learned", "registration", "hybrid"]
 ESTIMATORS: tuple[str, ...] = Estimator.__args__
@@ -15,36 +13,30 @@ ESTIMATORS: tuple[str, ...] = Estimator.__args__
 weighted Procrustes (the paper's), geometric registration (``manilong_ms.registration``), or registration started
 where the learned matcher puts the region"""
 
-POLICIES = ("manilong", "imop", "replay", "oracle")
-PRIVILEGED = ("oracle",)
+# the policies register themselves (``register_policy``) as their modules are imported, in this order
+from manilong_ms.policy import manilong, imop, replay, oracle  # noqa: E402, F401, I001
+
+POLICIES: tuple[str, ...] = tuple(POLICY_CLASSES)
+PRIVILEGED: tuple[str, ...] = tuple(name for name, cls in POLICY_CLASSES.items() if cls.privileged)
 """policies that see the simulator's ground truth: the execution pipeline's ceiling, never ranked with methods"""
 
 
-def policy_factory(
-    policy: str,
-    checkpoint: Path | None = None,
-    positioning: bool = True,
-    decompose: str = "rules",
-    estimator: str = "learned",
-) -> Callable[[], Policy]:
-    """A picklable constructor of ``policy`` (what evaluation workers call); CHECKPOINT holds region/, matcher/
-    and router/ runs (default: the committed tiny models); ``estimator``: ManiLong-Shot's pose estimator."""
-    from manilong_ms.policy.imop import ImopPolicy
-    from manilong_ms.policy.manilong import ManiLongShotPolicy
-    from manilong_ms.policy.oracle import OraclePolicy
-    from manilong_ms.policy.replay import ReplayPolicy
-
-    if policy == "replay":
-        return ReplayPolicy
-    if policy == "oracle":
-        return OraclePolicy
-    if policy not in POLICIES:
+def policy_factory(policy: str, options: PolicyOptions | None = None) -> Callable[[], Policy]:
+    """A picklable constructor of ``policy`` configured with ``options`` (default: ``PolicyOptions()``), what
+    evaluation workers call."""
+    if policy not in POLICY_CLASSES:
         raise ValueError(f"unknown policy {policy!r}; policies are {', '.join(POLICIES)}")
-    networks = ("region", "matcher") if policy == "imop" else ("region", "matcher", "router")
-    runs = {n: Path(checkpoint) / n for n in networks} if checkpoint else {}
-    if policy == "imop":
-        return partial(ImopPolicy, **runs)
-    return partial(ManiLongShotPolicy, **runs, positioning=positioning, decompose=decompose, estimator=estimator)
+    return POLICY_CLASSES[policy].factory(options or PolicyOptions())
 
 
-__all__ = ["ESTIMATORS", "Estimator", "POLICIES", "PRIVILEGED", "Action", "Policy", "policy_factory"]
+__all__ = [
+    "ESTIMATORS",
+    "POLICIES",
+    "PRIVILEGED",
+    "Action",
+    "Estimator",
+    "Policy",
+    "PolicyOptions",
+    "policy_factory",
+    "register_policy",
+]

@@ -8,8 +8,9 @@ the execution pipeline's ceiling.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
@@ -18,7 +19,7 @@ from tensordict import TensorDict
 
 from manilong_ms.decompose import Phase
 from manilong_ms.demos import Demo
-from manilong_ms.observation import Observation
+from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.train.data import demo_frames
 
 
@@ -37,10 +38,35 @@ PERCEPTION = ("region", "routing", "matching", "procrustes", "registration")
 """the parts of a learned policy's perception that ``Policy.perception`` times"""
 
 
+@dataclass(frozen=True)
+class PolicyOptions:
+    """What ``manilong eval`` and ``diagnose`` configure a policy with; each policy takes the options that apply to
+    it (``Policy.factory``)."""
+
+    checkpoint: Path | None = None
+    """a folder holding region/, matcher/ and router/ runs (None: the committed tiny models)"""
+    positioning: bool = True
+    decompose: str = "rules"
+    estimator: str = "learned"
+
+
+POLICY_CLASSES: dict[str, type[Policy]] = {}
+"""every policy by name, in registration order (``register_policy``)"""
+
+
+def register_policy(cls: type[Policy]) -> type[Policy]:
+    """Class decorator: makes the policy known by its ``name`` to the CLI, evaluation and reports."""
+    if cls.name in POLICY_CLASSES:
+        raise ValueError(f"a policy named {cls.name!r} is already registered ({POLICY_CLASSES[cls.name].__name__})")
+    POLICY_CLASSES[cls.name] = cls
+    return cls
+
+
 class Policy(ABC):
     name: str = "policy"
     privileged: bool = False
-    """True only for the oracle baseline: ``act(obs, segmentation)`` also gets the segmentation and object poses"""
+    """True only for the oracle baseline: the evaluation gives it the segmentation and object poses beside the
+    observation; every other policy gets ``segmentation=None``"""
     perception: Mapping[str, float] = MappingProxyType({})
     """seconds spent in each part of ``PERCEPTION`` since ``reset`` (region prediction runs once, in ``reset``);
     empty for policies without learned perception"""
@@ -49,9 +75,15 @@ class Policy(ABC):
     def reset(self, demo: Demo) -> None:
         """Takes the one demonstration of the task to imitate."""
 
+    @classmethod
+    def factory(cls, options: PolicyOptions) -> Callable[[], Policy]:
+        """A picklable constructor of the policy with ``options`` (what evaluation workers call)."""
+        return cls
+
     @abstractmethod
-    def act(self, obs: Observation) -> Action | None:
-        """The next action, or None when the policy considers the task done."""
+    def act(self, obs: Observation, segmentation: Segmentation | None = None) -> Action | None:
+        """The next action, or None when the policy considers the task done; ``segmentation`` only for a
+        privileged policy."""
 
 
 def demo_table(demo: Demo, phases: list[Phase] | None = None) -> TensorDict:

@@ -12,7 +12,9 @@ nearest to it; on the scripted demos every waypoint ends in a stop, so the keyfr
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,7 @@ import numpy as np
 from manilong_ms.decompose import keyframes
 from manilong_ms.demos import Demo
 from manilong_ms.observation import Observation
+from manilong_ms.policy.base import Policy, PolicyOptions, register_policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
 from manilong_ms.train.data import demo_signals
 
@@ -32,6 +35,7 @@ def keyframe_decisions(demo: Demo) -> list[int]:
     return sorted(nearest | {0, len(steps) - 1})
 
 
+@register_policy
 class ImopPolicy(ManiLongShotPolicy):
     name = "imop"
     routes = False
@@ -39,6 +43,12 @@ class ImopPolicy(ManiLongShotPolicy):
     def __init__(self, region: Path | None = None, matcher: Path | None = None, device: str = "cpu"):
         super().__init__(region, matcher, positioning=False, device=device)
         self.name = "imop"
+
+    @classmethod
+    def factory(cls, options: PolicyOptions) -> Callable[[], Policy]:
+        return partial(
+            cls, **({n: Path(options.checkpoint) / n for n in ("region", "matcher")} if options.checkpoint else {})
+        )
 
     def frames(self, demo: Demo) -> Demo:
         return replace(demo, decisions=[demo.decisions[i] for i in keyframe_decisions(demo)])

@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Literal
 
@@ -24,9 +25,17 @@ import torch
 
 from manilong_ms.demos import Demo
 from manilong_ms.models.routing import robot_state
-from manilong_ms.observation import Observation
+from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import ESTIMATORS, Estimator
-from manilong_ms.policy.base import PERCEPTION, Action, Policy, demo_table, observation_row
+from manilong_ms.policy.base import (
+    PERCEPTION,
+    Action,
+    Policy,
+    PolicyOptions,
+    demo_table,
+    observation_row,
+    register_policy,
+)
 from manilong_ms.registration import RegionRegistration, RegistrationConfig, register_region
 from manilong_ms.train.checkpoint import default_run, load_model
 from manilong_ms.train.data import PHASES, demo_signals
@@ -47,6 +56,7 @@ def _identity(n: int) -> torch.Tensor:
     return torch.eye(4, dtype=torch.float64).repeat(n, 1, 1)
 
 
+@register_policy
 class ManiLongShotPolicy(Policy):
     name = "manilong"
     routes = True
@@ -158,8 +168,15 @@ class ManiLongShotPolicy(Policy):
         approaches = [j for j in range(before) if bool(self.demo["collision"][j])]
         return approaches[-1] if approaches else 0
 
+    @classmethod
+    def factory(cls, options: PolicyOptions) -> Callable[[], Policy]:
+        runs = {n: Path(options.checkpoint) / n for n in ("region", "matcher", "router")} if options.checkpoint else {}
+        return partial(
+            cls, **runs, positioning=options.positioning, decompose=options.decompose, estimator=options.estimator
+        )
+
     @torch.no_grad()
-    def act(self, obs: Observation) -> Action | None:
+    def act(self, obs: Observation, segmentation: Segmentation | None = None) -> Action | None:
         if not isinstance(obs, Observation):
             raise TypeError(f"{self.name} acts on an Observation, got {type(obs).__name__}")
         with self._timed("routing"):

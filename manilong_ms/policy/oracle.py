@@ -38,7 +38,7 @@ from manilong_ms.geometry import (
 )
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
-from manilong_ms.policy.base import Action, Policy, demo_table
+from manilong_ms.policy.base import Action, Policy, demo_table, register_policy
 
 STATIC_CLASSES = ("background", "table", "ground", "robot")
 RADIUS = 0.01
@@ -50,6 +50,7 @@ def _matrix(pose7: np.ndarray) -> np.ndarray:
     return pose_matrix(torch.from_numpy(np.asarray(pose7, dtype=np.float64))).numpy()
 
 
+@register_policy
 class OraclePolicy(Policy):
     name = "oracle"
     privileged = True
@@ -70,8 +71,10 @@ class OraclePolicy(Policy):
         self.references: list[str] = []
         """per decision: what the action was carried by (``hold``, ``gripper``, or ``<segment>:<pairs|pose>``)"""
 
-    def act(self, obs: Observation, seg: Segmentation) -> Action | None:
-        k = self.decision
+    def act(self, obs: Observation, segmentation: Segmentation | None = None) -> Action | None:
+        if segmentation is None:
+            raise TypeError("the oracle is privileged: it acts on the observation and its segmentation")
+        seg, k = segmentation, self.decision
         if k >= len(self.table) - 1:
             return None
         self.decision += 1

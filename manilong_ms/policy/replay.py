@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from manilong_ms.demos import Demo
-from manilong_ms.observation import Observation
-from manilong_ms.policy.base import Action, Policy, demo_table
+from manilong_ms.observation import Observation, Segmentation
+from manilong_ms.policy.base import Action, Policy, demo_table, register_policy
 
 
+@register_policy
 class ReplayPolicy(Policy):
     name = "replay"
 
@@ -14,7 +15,7 @@ class ReplayPolicy(Policy):
         self.demo = demo_table(demo)
         self.decision = 0
 
-    def act(self, obs: Observation) -> Action | None:
+    def act(self, obs: Observation, segmentation: Segmentation | None = None) -> Action | None:
         k = self.decision
         if k >= len(self.demo) - 1:
             return None
