@@ -1,21 +1,25 @@
 """Geometric registration of a demo frame's invariant region onto the live cloud: where did that part of the scene
-move? The ``registration`` pose estimator of ManiLong-Shot (``policy.estimators``), with open3d's KD-trees,
+move? The ``registration`` and ``hybrid`` pose estimators of ManiLong-Shot (``--matcher``), with open3d's
 clustering and ICP.
 
-1. **Candidates wherever the object moved.** The live cloud is split into segments (open3d's DBSCAN); each segment
-   whose extent could hold the region is a candidate place, and so is where the region was in the demo. The
-   demo's context (its cloud within ``context`` of the region, the region included) is placed at each candidate
-   under ``yaws`` turns about the vertical and brought onto the live cloud by point-to-point ICP: the context,
-   not the bare region, so that same-shape distractors (three identical drawer fronts, same-colour cubes) differ
-   by what lies around them.
+1. **Candidates wherever the object moved.** Where the region was in the demo, and the centroid of every live
+   segment (open3d's DBSCAN, of the whole cloud and of the live points of the region's median colour) whose
+   extent could hold the region. At each, the demo's context (its cloud within ``context`` of the region, the
+   region included) is started under ``yaws`` turns about the vertical and brought onto the live cloud by
+   point-to-point ICP: the context, not the bare region, so that same-shape objects differ by what lies around
+   them. Of a place's turns, the best fits, and of those the least turn, stand for the place.
 2. **4 degrees of freedom.** Table-top objects move by a turn about the vertical and a translation; every ICP
    result is projected onto that (its yaw kept, the region's centroid where ICP put it). Free 6-DoF fits flip
    small or flat regions.
-3. **Refinement on the region**: ICP of the region alone from the best context hypotheses, projected again.
+3. **Refinement on the region**: ICP of the region alone from every place whose context fits about as well as
+   the best, projected again.
 4. **Choice.** The region's fitness (the share of its points with a live point within ``inlier``) decides;
    hypotheses within ``tie`` of the best are equal, as symmetric objects (a cube a quarter turn off, a cup at any
-   angle) and same-shape distractors give, and of those the one that moves the region least wins (its
-   translation plus ``turn_cost`` metres per radian).
+   angle) and same-shape objects give. Of those, the ones whose inliers also match in colour (within ``tie`` of
+   the best colour fitness) are kept: a cube like the target's but of another colour is a worse fit. Colour
+   only breaks ties, as a task may give its other objects new colours in every layout (StackCups' cups 1 and 3).
+   Of what is left, the one that moves the region least wins (its translation plus ``turn_cost`` metres per
+   radian).
 """
 
 from __future__ import annotations
@@ -49,14 +53,13 @@ class RegistrationConfig:
     inlier: float = 0.006
     """a region point with a live point this near after registration is an inlier (fitness)"""
     color: float = 0.25
-    """... and, where both clouds have colours, that live point's RGB (0-1) within this (Euclidean): a cube of
-    another colour is not the same cube"""
+    """an inlier whose live point's RGB (0-1) is also within this (Euclidean) of its own counts for the colour
+    fitness, which breaks ties between equally good fits: a cube like the target's but of another colour is a
+    worse one"""
     tie: float = 0.05
     """hypotheses whose fitness is within this of the best are equally good"""
     turn_cost: float = 0.05
     """metres of translation a radian of turn counts as when the least motion breaks a tie"""
-    refine: int = 4
-    """context hypotheses refined on the region"""
 
 
 @dataclass(frozen=True)
@@ -89,17 +92,19 @@ class _Live:
         self.xyz, self.rgb = np.asarray(pcd.points), np.asarray(pcd.colors) if pcd.has_colors() else None
         self.tree = cKDTree(self.xyz)
 
-    def fitness(self, source: o3d.geometry.PointCloud, T: np.ndarray) -> tuple[float, float]:
-        """(fitness, inlier RMSE) of ``source`` moved by ``T``."""
+    def fitness(self, source: o3d.geometry.PointCloud, T: np.ndarray) -> tuple[float, float, float]:
+        """(fitness, colour fitness, inlier RMSE) of ``source`` moved by ``T``: the share of its points with a live
+        point within ``inlier``, the share whose live point also has its colour (0 without colours)."""
         xyz = np.asarray(source.points) @ T[:3, :3].T + T[:3, 3]
         distance, index = self.tree.query(xyz, distance_upper_bound=self.cfg.inlier)
         inlier = np.isfinite(distance)
-        if self.rgb is not None and source.has_colors():
-            colors = np.asarray(source.colors)
-            inlier[inlier] &= np.linalg.norm(self.rgb[index[inlier]] - colors[inlier], axis=1) <= self.cfg.color
         if not inlier.any():
-            return 0.0, 0.0
-        return float(inlier.mean()), float(np.sqrt(np.mean(distance[inlier] ** 2)))
+            return 0.0, 0.0, 0.0
+        same = np.zeros_like(inlier)
+        if self.rgb is not None and source.has_colors():
+            colors = np.asarray(source.colors)[inlier]
+            same[inlier] = np.linalg.norm(self.rgb[index[inlier]] - colors, axis=1) <= self.cfg.color
+        return float(inlier.mean()), float(same.mean()), float(np.sqrt(np.mean(distance[inlier] ** 2)))
 
 
 def _yaw_about(yaw: float, pivot: np.ndarray, to: np.ndarray) -> np.ndarray:
@@ -136,16 +141,27 @@ def _icp(source, target, T: np.ndarray, distance: float, pivot: np.ndarray) -> n
     return four_dof(np.asarray(result.transformation), pivot)
 
 
-def candidate_places(live: o3d.geometry.PointCloud, region_extent: float, cfg: RegistrationConfig) -> list[np.ndarray]:
-    """Centroids of the live cloud's segments that could hold a region ``region_extent`` across (their extent at
-    least half of it)."""
-    labels = np.asarray(live.cluster_dbscan(cfg.segment_eps, min_points=5))
-    xyz = np.asarray(live.points)
+def candidate_places(
+    live: o3d.geometry.PointCloud, region: o3d.geometry.PointCloud, cfg: RegistrationConfig
+) -> list[np.ndarray]:
+    """Where the region may have gone: the centroids of the live cloud's segments (DBSCAN) that could hold it
+    (their extent at least half the region's), of the whole cloud and, with colours, of the live points of the
+    region's median colour (an object that now touches others of other colours is a segment of its own there)."""
+    xyz = np.asarray(region.points)
+    extent = float(np.linalg.norm(np.ptp(xyz, axis=0)))
+    clouds = [live]
+    if live.has_colors() and region.has_colors():
+        color = np.median(np.asarray(region.colors), axis=0)
+        same = np.linalg.norm(np.asarray(live.colors) - color, axis=1) <= cfg.color
+        clouds.append(live.select_by_index(np.flatnonzero(same).tolist()))
     places = []
-    for label in range(labels.max() + 1):
-        points = xyz[labels == label]
-        if np.linalg.norm(points.max(0) - points.min(0)) >= 0.5 * region_extent:
-            places.append(points.mean(0))
+    for cloud in clouds:
+        points = np.asarray(cloud.points)
+        labels = np.asarray(cloud.cluster_dbscan(cfg.segment_eps, min_points=5)) if len(points) else np.zeros(0)
+        for label in range(int(labels.max(initial=-1)) + 1):
+            segment = points[labels == label]
+            if np.linalg.norm(np.ptp(segment, axis=0)) >= 0.5 * extent:
+                places.append(segment.mean(0))
     return places
 
 
@@ -176,26 +192,30 @@ def register_region(
         np.concatenate([region_rgb, np.asarray(demo_rgb)[near]]) if colored else None,
     )
     live = _Live(_cloud(live_xyz, cfg.voxel, live_rgb if colored else None), cfg)
-    extent = float(np.linalg.norm(np.ptp(np.asarray(region.points), axis=0)))
     if places is None:
-        places = [pivot, *candidate_places(live.pcd, extent, cfg)]
-    coarse = []
+        places = [pivot, *candidate_places(live.pcd, region, cfg)]
+    coarse = []  # per place, of its turns: the best fits of the context, the least motion of those
     for place in places:
+        fits = []
         for i in range(cfg.yaws):
             start = _yaw_about(2 * math.pi * i / cfg.yaws, pivot, place)
             T = _icp(context, live.pcd, start, cfg.coarse_distance, pivot)
-            coarse.append((live.fitness(context, T)[0], T))
+            fits.append((live.fitness(context, T)[0], T))
+        top = max(f[0] for f in fits)
+        coarse.append(
+            min((f for f in fits if f[0] >= top - cfg.tie), key=lambda f: motion_cost(f[1], pivot, cfg.turn_cost))
+        )
     best_context = max(h[0] for h in coarse)
-    # the refined hypotheses: the context's equals, least motion first, as many as ``refine``, and the best fit
-    equals = sorted(
-        (h for h in coarse if h[0] >= best_context - cfg.tie), key=lambda h: motion_cost(h[1], pivot, cfg.turn_cost)
-    )
+    # refined: every place whose context fits about as well as the best, and the best fit
+    equals = [h for h in coarse if h[0] >= best_context - cfg.tie]
     hypotheses = []
-    for context_fitness, T in [*equals[: cfg.refine], max(coarse, key=lambda h: h[0])]:
+    for context_fitness, T in [*equals, max(coarse, key=lambda h: h[0])]:
         T = _icp(region, live.pcd, T, cfg.fine_distance, pivot)
-        fitness, rmse = live.fitness(region, T)
-        hypotheses.append((fitness, context_fitness >= best_context - cfg.tie, rmse, T))
+        fitness, color, rmse = live.fitness(region, T)
+        hypotheses.append((fitness, color, context_fitness >= best_context - cfg.tie, rmse, T))
     best = max(h[0] for h in hypotheses)
-    equal = [h for h in hypotheses if h[0] >= best - cfg.tie and h[1]] or [max(hypotheses, key=lambda h: h[0])]
-    fitness, _, rmse, T = min(equal, key=lambda h: motion_cost(h[3], pivot, cfg.turn_cost))
+    equal = [h for h in hypotheses if h[0] >= best - cfg.tie and h[2]] or [max(hypotheses, key=lambda h: h[0])]
+    best_color = max(h[1] for h in equal)  # of equally good fits, those of the region's colour
+    equal = [h for h in equal if h[1] >= best_color - cfg.tie]
+    fitness, _, _, rmse, T = min(equal, key=lambda h: motion_cost(h[4], pivot, cfg.turn_cost))
     return RegionRegistration(transform=T, fitness=fitness, rmse=rmse, candidates=len(places))
