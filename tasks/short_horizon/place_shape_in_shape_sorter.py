@@ -25,7 +25,7 @@ from manilong_ms.assets.shape_sorter import (
     shape_sample_points,
     shape_specs,
 )
-from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
+from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, NearMiss, np_pose, points_in_frame
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps, yaw_of, yaw_quat
 from manilong_ms.tasks.skills import aim_held_turned, lift, release_and_retreat, top_down_grasp
@@ -103,18 +103,23 @@ class PlaceShapeInShapeSorterEnv(ManiLongEnv):
             shape.set_linear_velocity(torch.zeros(b, 3))
             shape.set_angular_velocity(torch.zeros(b, 3))
 
-    def shapes_inside(self) -> torch.Tensor:
-        """Whether each shape overlaps the sorter's interior, (num_envs, 5)."""
-        inside = []
-        for shape, points in zip(self.shapes, self.shape_points, strict=True):
-            local = points_in_frame(self.sorter.pose, points_to_world(shape.pose, points))
-            in_xy = (local[..., :2].abs() <= INTERIOR_HALF).all(-1)
-            inside.append((in_xy & (local[..., 2] >= 0.0) & (local[..., 2] <= INTERIOR_TOP)).any(-1))
-        return torch.stack(inside, -1)
+    def _shape_poses(self) -> torch.Tensor:
+        """(num_envs, 5, 7) raw poses of the shapes."""
+        return torch.stack([shape.pose.raw_pose for shape in self.shapes], 1)
 
-    def target_shape_pose(self) -> Pose:
+    def shapes_inside(self, raw: torch.Tensor | None = None) -> torch.Tensor:
+        """Whether each shape (at ``raw`` poses, default: where they are) overlaps the sorter's interior,
+        (num_envs, 5): all five shapes' sample points in one batch (``evaluate`` runs every step)."""
+        raw = self._shape_poses() if raw is None else raw
+        points = self.shape_points[None].expand(raw.shape[0], -1, -1, -1)  # (num_envs, 5, n, 3)
+        world = quaternion_apply(raw[:, :, None, 3:].expand(*points.shape[:-1], 4), points) + raw[:, :, None, :3]
+        local = points_in_frame(self.sorter.pose, world)
+        in_xy = (local[..., :2].abs() <= INTERIOR_HALF).all(-1)
+        return (in_xy & (local[..., 2] >= 0.0) & (local[..., 2] <= INTERIOR_TOP)).any(-1)
+
+    def target_shape_pose(self, raw: torch.Tensor | None = None) -> Pose:
         """The pose of every env's chosen shape."""
-        raw = torch.stack([shape.pose.raw_pose for shape in self.shapes], 1)
+        raw = self._shape_poses() if raw is None else raw
         return Pose.create(raw[torch.arange(self.num_envs, device=raw.device), self.variation])
 
     def target_hole(self) -> torch.Tensor:
@@ -124,9 +129,10 @@ class PlaceShapeInShapeSorterEnv(ManiLongEnv):
         return self.sorter.pose.p + quaternion_apply(self.sorter.pose.q, local)
 
     def evaluate(self):
-        inside = self.shapes_inside()
+        raw = self._shape_poses()
+        inside = self.shapes_inside(raw)
         target = inside.gather(1, self.variation[:, None])[:, 0]
-        shape = self.target_shape_pose().p
+        shape = self.target_shape_pose(raw).p
         over_hole = torch.linalg.norm(shape[:, :2] - self.target_hole()[:, :2], dim=-1) < OVER_HOLE
         return dict(success=target, shape_over_hole=over_hole, other_shape_inside=(inside.sum(-1) - target.long()) > 0)
 
