@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 import manilong_ms
 from manilong_ms.cache import atomic_write_text
-from manilong_ms.policy import POLICIES
+from manilong_ms.policy import POLICIES, Estimator
 from manilong_ms.usage import AtLeast, Exists, Task
 from manilong_ms.video import FrameRecorder, header, outcome_text
 
@@ -458,6 +458,8 @@ class EvalBench:
     """lockstep batch sizes timed on physx_cuda (only with CUDA)"""
     budget: Annotated[int, AtLeast(0)] = 0
     """decisions per episode (0: the task's)"""
+    matcher: Estimator = "learned"
+    """ManiLong-Shot's pose estimator (see ``manilong eval --matcher``)"""
     json: bool = False
     """print the report as JSON"""
 
@@ -467,7 +469,7 @@ class EvalBench:
         import torch
 
         from manilong_ms.cli import generate
-        from manilong_ms.policy import policy_factory
+        from manilong_ms.policy import PolicyOptions, policy_factory
 
         rows = []
         setups = [("cpu", 0, self.episodes)]
@@ -483,7 +485,7 @@ class EvalBench:
                     start = time.perf_counter()
                     results = evaluate_policy(
                         policy,
-                        policy_factory(policy),
+                        policy_factory(policy, PolicyOptions(estimator=self.matcher)),
                         demos,
                         Path(tmp) / f"{policy}-{device}-{num_envs}",
                         Protocol(seeds=1, trials=episodes, budget=self.budget),
