@@ -195,6 +195,26 @@ class MotionPlanner:
             return None
         return path if jump < 1e-4 else np.vstack([path, end])
 
+    def _unwound(self, path: np.ndarray, qpos: np.ndarray) -> np.ndarray:
+        """An RRT path whose end winds a full-turn joint (range 4 pi) past +-pi (mplib's IK picks the goal's branch at
+        random) replanned to the same pose with that joint a turn back, when that plan exists: the wound wrist has
+        no range left for the straight turns that follow (TurnTap's wrist ended at -6.21 rad, its limit -6.28)."""
+        idx = self.planner.move_group_joint_indices
+        lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
+        end = path[-1].copy()
+        full_turn = (hi - lo) > 3 * np.pi
+        wound = full_turn & (np.abs(end) > np.pi)
+        if not wound.any():
+            return path
+        end[wound] -= np.sign(end[wound]) * 2 * np.pi
+        with _native_stdout_silenced():
+            res = self.planner.plan_qpos_to_qpos(
+                [end], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
+            )
+        if res["status"] == "Success" and _jump_free(res["position"], qpos):
+            return res["position"]
+        return path
+
     def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
         # ``max_joint_step`` is per IK sample (a centimetre apart), before time parameterisation
         """A straight TCP line (position lerp, rotation slerp) solved by IK every centimetre / 3 degrees,
@@ -272,7 +292,7 @@ class MotionPlanner:
                     goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
                 )
             if res["status"] == "Success" and _jump_free(res["position"], qpos):
-                return PlanResult(True, res["position"], "", "rrt_connect")
+                return PlanResult(True, self._unwound(res["position"], qpos), "", "rrt_connect")
             rrt_reason = res["status"] if res["status"] != "Success" else "joint jump in the path"
             return PlanResult(False, reason=f"screw: {screw_reason}; rrt_connect: {rrt_reason}")
         except RuntimeError as err:  # mplib raises on degenerate goals; a failed plan is a result

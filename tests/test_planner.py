@@ -83,3 +83,21 @@ def test_a_straight_line_never_leaves_the_joint_limits(planner, env):
     finally:
         limits[:] = saved
     assert not result.success and "joint limit" in result.reason
+
+
+def test_a_path_that_winds_a_full_turn_joint_is_replanned_a_turn_back(planner, env):
+    """mplib's RRT takes its goal's IK branch at random; a wrist wound past pi leaves no range for the straight
+    turns after it (TurnTap), so the same pose a turn back is planned instead."""
+    qpos = _qpos(env)
+    wound = qpos[:7].copy()
+    wound[6] = 2 * np.pi - 0.5  # the last joint: the same hand as at -0.5 rad
+    path = np.linspace(qpos[:7], wound, 20)
+    out = planner._unwound(path, qpos)
+    assert out[-1][6] == pytest.approx(-0.5, abs=1e-3) and np.allclose(out[-1][:6], wound[:6], atol=1e-3)
+    full = qpos.copy()
+    full[:7] = out[-1]
+    same = qpos.copy()
+    same[:7] = wound
+    a, b = planner._ee_pose(full), planner._ee_pose(same)  # x, y, z, qw, qx, qy, qz
+    assert np.allclose(a[:3], b[:3], atol=1e-6) and abs(float(np.dot(a[3:], b[3:]))) == pytest.approx(1.0, abs=1e-6)
+    assert planner._unwound(out, qpos) is out, "an unwound path is kept as it is"
