@@ -36,6 +36,7 @@ from manilong_ms.eval.rollout import (
     episode_runner,
     finished,
 )
+from manilong_ms.geometry import yaw_about
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
@@ -49,11 +50,7 @@ TOLERANCE = (2.0, 10.0)
 
 def turned_about(pose: np.ndarray, center: np.ndarray, yaw: float) -> np.ndarray:
     """``pose`` turned by ``yaw`` about the vertical through ``center``."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    turn = np.eye(4)
-    turn[:2, :2] = [[c, -s], [s, c]]
-    turn[:3, 3] = center - turn[:3, :3] @ center
-    return turn @ pose
+    return yaw_about(yaw, center, center) @ pose
 
 
 def symmetric_pose_error(

@@ -192,6 +192,16 @@ def yaw_shift(yaw: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def yaw_about(yaw: float, pivot: np.ndarray, to: np.ndarray) -> np.ndarray:
+    """(4, 4): the rigid transform turning by ``yaw`` about the vertical through ``pivot`` and moving ``pivot`` to
+    ``to``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = np.asarray(to) - T[:3, :3] @ np.asarray(pivot)
+    return T
+
+
 def transform_points(T: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
     """T (..., 4, 4) applied to points (..., N, 3)."""
     return xyz @ T[..., :3, :3].transpose(-1, -2) + T[..., None, :3, 3]

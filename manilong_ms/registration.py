@@ -31,6 +31,8 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from manilong_ms.geometry import yaw_about
+
 _ICP = o3d.pipelines.registration
 
 
@@ -107,20 +109,11 @@ class _Live:
         return float(inlier.mean()), float(same.mean()), float(np.sqrt(np.mean(distance[inlier] ** 2)))
 
 
-def _yaw_about(yaw: float, pivot: np.ndarray, to: np.ndarray) -> np.ndarray:
-    """The transform turning by ``yaw`` about the vertical through ``pivot`` and moving ``pivot`` to ``to``."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:3, 3] = to - T[:3, :3] @ pivot
-    return T
-
-
 def four_dof(T: np.ndarray, pivot: np.ndarray) -> np.ndarray:
     """``T`` projected onto a turn about the vertical and a translation: its yaw, with ``pivot`` (the region's
     centroid) sent where ``T`` sends it."""
     yaw = math.atan2(T[1, 0] - T[0, 1], T[0, 0] + T[1, 1])
-    return _yaw_about(yaw, pivot, T[:3, :3] @ pivot + T[:3, 3])
+    return yaw_about(yaw, pivot, T[:3, :3] @ pivot + T[:3, 3])
 
 
 def motion_cost(T: np.ndarray, pivot: np.ndarray, turn_cost: float) -> float:
@@ -184,8 +177,10 @@ def register_region(
     colored = region_rgb is not None and demo_rgb is not None and live_rgb is not None
     region = _cloud(region_xyz, cfg.voxel, region_rgb if colored else None)
     pivot = np.asarray(region.points).mean(0)
-    tree = o3d.geometry.KDTreeFlann(region)
-    near = np.array([tree.search_radius_vector_3d(p, cfg.context)[0] > 0 for p in np.asarray(demo_xyz, np.float64)])
+    distance, _ = cKDTree(np.asarray(region.points)).query(
+        np.asarray(demo_xyz, np.float64), distance_upper_bound=cfg.context
+    )
+    near = np.isfinite(distance)
     context = _cloud(
         np.concatenate([region_xyz, np.asarray(demo_xyz)[near]]),
         cfg.voxel,
@@ -198,7 +193,7 @@ def register_region(
     for place in places:
         fits = []
         for i in range(cfg.yaws):
-            start = _yaw_about(2 * math.pi * i / cfg.yaws, pivot, place)
+            start = yaw_about(2 * math.pi * i / cfg.yaws, pivot, place)
             T = _icp(context, live.pcd, start, cfg.coarse_distance, pivot)
             fits.append((live.fitness(context, T)[0], T))
         top = max(f[0] for f in fits)
