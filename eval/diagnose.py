@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from manilong_ms.cache import atomic_write_text
+from manilong_ms.decompose import STAGES
 from manilong_ms.demos import Demo, load_demo
 from manilong_ms.eval.batched import HALF_TURN
 from manilong_ms.eval.rollout import (
@@ -42,7 +43,6 @@ from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
 from manilong_ms.policy.oracle import OraclePolicy
 from manilong_ms.tasks.registry import TASKS, short_name
-from manilong_ms.train.data import PHASES
 
 TOLERANCE = (2.0, 10.0)
 """cm, degrees: a pose this close to the oracle's counts as usable in the summary"""
@@ -126,7 +126,7 @@ class Shadowed(Policy):
             return None
         gripper_open = self.shadow.gripper_open  # what was executed last (see ``follow``); act sets its own
         mine = self.shadow.act(obs)
-        row = dict(step=self.demo_steps[k], phase=PHASES[int(self.oracle.table["phase"][k])])
+        row = dict(step=self.demo_steps[k], phase=STAGES[int(self.oracle.table["phase"][k])])
         if mine is None:  # done before the oracle: nothing to compare but the step
             row.update(routed_step=None, translation_cm=None, rotation_deg=None, gripper_agrees=False)
         else:
@@ -193,7 +193,7 @@ def summarize_decisions(decisions: list[dict]) -> dict:
         gripper_agreement=float(np.mean([d["gripper_agrees"] for d in decisions])) if decisions else 0.0,
         all=_errors(decisions),
         routed_right=_errors(routed),
-        per_phase={p: _errors([d for d in decisions if d["phase"] == p]) for p in PHASES},
+        per_phase={p: _errors([d for d in decisions if d["phase"] == p]) for p in STAGES},
     )
 
 
@@ -264,15 +264,15 @@ def render_diagnosis(diagnosis: dict) -> str:
         "symmetric: a turn of the region's object that leaves it looking the same (the task's ``symmetries``) "
         "counts as no error.",
         "",
-        f"| task | decisions | routing | pose | within | within, symmetric | routed right: pose | {' | '.join(PHASES)} "
+        f"| task | decisions | routing | pose | within | within, symmetric | routed right: pose | {' | '.join(STAGES)} "
         "|",
-        "|---|---|---|---|---|---|---|" + "---|" * len(PHASES),
+        "|---|---|---|---|---|---|---|" + "---|" * len(STAGES),
     ]
     for task, row in diagnosis["tasks"].items():
         e = row["all"]
         if not e["decisions"]:
             continue
-        phases = " | ".join(pose(row["per_phase"][p]) for p in PHASES)
+        phases = " | ".join(pose(row["per_phase"][p]) for p in STAGES)
         lines.append(
             f"| {task} | {e['decisions']} | {row['routing_accuracy']:.2f} | {pose(e)} | {e['within_tolerance']:.2f} | "
             f"{e['symmetric_within_tolerance']:.2f} | {pose(row['routed_right'])} | {phases} |"

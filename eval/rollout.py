@@ -413,7 +413,7 @@ def summarize(
             }
             if decisions
             else None,
-            perception_per_decision={  # region prediction runs once per episode: its share of each decision
+            perception_per_decision={  # the IN_RESET parts run once per episode: their share of each decision
                 part: sum(r.get("perception", {}).get(part, 0.0) for r in mine) / decisions
                 for part in sorted({p for r in mine for p in r.get("perception", {})})
             }

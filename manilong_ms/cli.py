@@ -190,7 +190,7 @@ def decompose(
     """
     from manilong_ms.decompose import boundary_scores, decompose_rules
     from manilong_ms.demos import DemoError, load_demo
-    from manilong_ms.train.data import demo_signals
+    from manilong_ms.frames import demo_signals
     from manilong_ms.visualize import plot_timeline
     from manilong_ms.vlm import VLMConfig, decompose_vlm
 
@@ -440,7 +440,7 @@ def validate(
         batch_size: default: the run's (the backbone voxelizes each batch on one grid, so batches of another size
             can change the last digits).
     """
-    from manilong_ms.train.checkpoint import CheckpointError, load_model
+    from manilong_ms.checkpoint import CheckpointError, load_model
     from manilong_ms.train.data import VALIDATION_EVERY, build_training_data
     from manilong_ms.train.trainer import evaluate, objective_for
 
@@ -643,13 +643,13 @@ COMMANDS = dict(
 def main(argv: list[str] | None = None) -> None:
     """The 'manilong' entry point; '--debug' anywhere (or MANILONG_DEBUG=1) shows tracebacks of refused
     commands."""
+    from manilong_ms.checkpoint import CheckpointError
     from manilong_ms.decompose import PhaseError
     from manilong_ms.demos import DemoError
     from manilong_ms.eval.report import ReportError
     from manilong_ms.eval.rollout import RunFolderError
     from manilong_ms.labels import LabelError
     from manilong_ms.tasks.registry import UnknownTaskError
-    from manilong_ms.train.checkpoint import CheckpointError
     from manilong_ms.train.data import TrainingDataError
     from manilong_ms.train.trainer import TrainingError
     from manilong_ms.vlm import VLMError

@@ -11,8 +11,8 @@ import h5py
 import pytest
 from vlm_endpoint import FakeEndpoint
 
+from manilong_ms.checkpoint import CHECKPOINTS, DEFAULT_SIZE
 from manilong_ms.cli import main
-from manilong_ms.train.checkpoint import CHECKPOINTS, DEFAULT_SIZE
 
 TASK = "ManiLong-OpenDrawer-v1"
 DEMO = f"{TASK}/oneshot/episode_000000"

@@ -20,7 +20,7 @@ from manilong_ms.eval.rollout import (
     summarize,
 )
 from manilong_ms.observation import Observation
-from manilong_ms.policy.base import PERCEPTION, Action, Policy
+from manilong_ms.policy.base import IN_RESET, PERCEPTION, Action, Policy
 from manilong_ms.policy.oracle import OraclePolicy
 from manilong_ms.policy.replay import ReplayPolicy
 from manilong_ms.usage import UsageError
@@ -258,9 +258,9 @@ def test_manilong_policy_with_the_default_checkpoints_gives_proper_poses(demo_pa
 def test_manilong_policy_takes_its_phases_from_the_vlm_when_asked(demo_path):
     from test_vlm import FakeEndpoint
 
-    from manilong_ms.decompose import decompose_rules
+    from manilong_ms.decompose import STAGES, decompose_rules
+    from manilong_ms.frames import demo_signals
     from manilong_ms.policy.manilong import ManiLongShotPolicy
-    from manilong_ms.train.data import PHASES, demo_signals
     from manilong_ms.vlm import VLMConfig
 
     demo = load_demo(demo_path)
@@ -279,8 +279,8 @@ def test_manilong_policy_takes_its_phases_from_the_vlm_when_asked(demo_path):
     ruled = ManiLongShotPolicy()
     ruled.reset(demo)
     assert vlm.name == "manilong-vlm" and len(endpoint.requests) == 1
-    assert int(ruled.demo["phase"][1]) == PHASES.index("pre-contact")
-    assert int(vlm.demo["phase"][1]) == PHASES.index("grasping")
+    assert int(ruled.demo["phase"][1]) == STAGES.index("pre-contact")
+    assert int(vlm.demo["phase"][1]) == STAGES.index("grasping")
 
 
 @pytest.mark.slow
@@ -299,7 +299,7 @@ def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
     mine, imop = rows["manilong"]["perception_per_decision"], rows["imop"]["perception_per_decision"]
     assert set(mine) == set(imop) == set(PERCEPTION) and rows["replay"]["perception_per_decision"] == {}
     assert mine["routing"] > imop["routing"], "IMOP takes the demo steps in order: no router"
-    in_act = sum(v for k, v in mine.items() if k != "region")
+    in_act = sum(v for k, v in mine.items() if k not in IN_RESET)
     assert 0 < in_act <= rows["manilong"]["seconds_per_decision"]["policy"] + 1e-6
 
 

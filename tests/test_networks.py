@@ -194,6 +194,19 @@ def test_routing_is_equivariant_to_the_order_of_demo_steps_and_trains():
     assert _without_grad(net) == []
 
 
+def test_routing_scores_a_live_cloud_alone_as_in_a_batch_and_from_cached_demo_steps():
+    """The policy encodes the demo once (``demo_steps``) and scores one live cloud per decision: that is the
+    same only if no cloud's features leak into another's in the backbone."""
+    torch.manual_seed(0)
+    net = StateRoutingNet().eval()
+    demo, demo_state, live, live_state = _routing_inputs(4, 2, 60)
+    batched = net(demo, demo_state, live, live_state)
+    steps = net.demo_steps(demo, demo_state)
+    for i in range(2):
+        alone = PointBatch.from_list([(live.coord[live.batch == i], live.feat[live.batch == i])])
+        torch.testing.assert_close(net.score(steps, alone, live_state[i : i + 1])[0], batched[i], atol=1e-5, rtol=1e-5)
+
+
 def test_routing_loss_is_lower_for_the_right_step():
     logits = torch.tensor([[4.0, 0.0, 0.0], [0.0, 0.0, 4.0]])
     assert routing_loss(logits, torch.tensor([0, 2])) < 0.01 < routing_loss(logits, torch.tensor([1, 0]))

@@ -86,7 +86,8 @@ def test_grid_sampling_keeps_one_point_per_voxel_and_maps_every_input_point():
     xyz, feat = scene(3000, 0)
     points = PointBatch.from_list([(xyz, feat), (xyz + 0.003, feat)])
     level, vfeat, inverse = grid_sample(points, 0.02, ("z", "hilbert"))
-    cells = torch.floor((points.coord - points.coord.amin(0)) / 0.02).long()
+    origin = torch.stack([xyz.amin(0), (xyz + 0.003).amin(0)])[points.batch]  # each cloud's grid starts at its own
+    cells = torch.floor((points.coord - origin) / 0.02).long()
     assert torch.equal(level.grid[inverse], cells) and torch.equal(level.batch[inverse], points.batch)
     assert len(torch.unique(torch.cat([level.grid, level.batch[:, None]], 1), dim=0)) == len(level.grid)
     torch.testing.assert_close(vfeat[inverse[:1]], feat[inverse[:3000] == inverse[0]].mean(0, keepdim=True))
@@ -109,6 +110,21 @@ def test_backbone_is_independent_of_input_order_and_deterministic(name):
     per_point = hierarchy.to_input(out, 0)
     torch.testing.assert_close(hierarchy_shuffled.to_input(out_shuffled, 0), per_point[perm], atol=1e-4, rtol=1e-4)
     assert out.shape == (len(hierarchy.levels[0].coord), net.out_channels)
+
+
+def test_a_cloud_has_the_same_features_alone_and_batched_with_any_other_cloud():
+    """Batch mates must not move a cloud's voxel grid or its curve depth: the policy encodes a demo once and
+    the live cloud per decision, evaluation batches episodes."""
+    torch.manual_seed(0)
+    net = PTv3(BACKBONES["tiny"]).eval()
+    xyz, feat = scene(1500, 5)
+    far, far_feat = scene(2500, 6)
+    with torch.no_grad():
+        alone, _ = net(PointBatch.from_list([(xyz, feat)]))
+        batched, hierarchy = net(PointBatch.from_list([(xyz, feat), (far * 3 - 2.0, far_feat)]))
+    torch.testing.assert_close(batched[hierarchy.levels[0].batch == 0], alone, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="spans"):
+        net(PointBatch.from_list([(xyz * 20, feat)]))
 
 
 def test_pooling_follows_the_code_hierarchy_and_the_maps_between_levels_agree():

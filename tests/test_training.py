@@ -6,11 +6,12 @@ import pytest
 import torch
 import tyro
 
+from manilong_ms.checkpoint import CheckpointError, load_checkpoint, load_model
 from manilong_ms.cli import generate, validate
-from manilong_ms.train.checkpoint import CheckpointError, load_checkpoint, load_model
+from manilong_ms.frames import frame_clouds, previous_collision
 from manilong_ms.train.config import NETWORKS, OptimConfig, TrainConfig
 from manilong_ms.train.data import TrainingDataError, build_training_data
-from manilong_ms.train.objectives import OBJECTIVES, AugmentConfig, augmentation, frame_clouds, previous_collision
+from manilong_ms.train.objectives import OBJECTIVES, AugmentConfig, augmentation
 from manilong_ms.train.trainer import StepSampler, TrainingError, lr_factor, objective_for, train
 
 TASK = "ManiLong-OpenDrawer-v1"
@@ -150,7 +151,7 @@ def test_twenty_steps_lower_the_loss_of_each_network(dataset, tables, tmp_path, 
 def test_kill_and_resume_gives_the_parameters_of_an_uninterrupted_run(dataset, tables, tmp_path, monkeypatch):
     cfg = _cfg(dataset, tmp_path / "straight", "region", steps=10)
     train(cfg, tables)
-    objective_cls = OBJECTIVES["region"][0]
+    objective_cls = OBJECTIVES["region"]
     real_loss = objective_cls.loss
     calls = {"n": 0}
 
@@ -199,7 +200,7 @@ def test_a_truncated_last_checkpoint_stops_resume_with_a_clear_error(dataset, ta
 
 @pytest.mark.slow
 def test_a_non_finite_loss_stops_the_run_before_any_checkpoint(dataset, tables, tmp_path, monkeypatch):
-    objective_cls = OBJECTIVES["region"][0]
+    objective_cls = OBJECTIVES["region"]
     monkeypatch.setattr(objective_cls, "loss", lambda self, model, batch: torch.tensor(float("nan")))
     with pytest.raises(TrainingError, match="loss is nan at step 0"):
         train(_cfg(dataset, tmp_path / "nan", "region"), tables)

@@ -175,14 +175,27 @@ def _segment_mean(values: torch.Tensor, index: torch.Tensor, n: int) -> torch.Te
     return values.new_zeros(n, values.shape[1]).index_add_(0, index, values) / count[:, None]
 
 
+GRID_DEPTH = 10
+"""bits per axis of the input voxel grid (1024 voxels a side, 10.24 m at 1 cm). Each cloud's grid starts at its
+own minimum and the depth is a constant, so a cloud's voxels, curve order and patches (and so its features) are
+the same whatever other clouds share its batch."""
+
+
 def grid_sample(
     points: PointBatch, grid_size: float, orders: tuple[str, ...], min_depth: int = 1
 ) -> tuple[Level, torch.Tensor, torch.Tensor]:
     """One voxel per occupied cell: (level, features averaged per voxel, inverse (N_in,) -> voxel).
 
     ``min_depth`` bits per axis at least, so that every pooling level keeps one bit."""
-    grid = torch.floor((points.coord - points.coord.amin(0)) / grid_size).long()
-    depth = max(int(grid.max()).bit_length(), min_depth)
+    index = points.batch[:, None].expand(-1, 3)
+    origin = points.coord.new_full((points.num_clouds, 3), torch.inf).scatter_reduce(0, index, points.coord, "amin")
+    grid = torch.floor((points.coord - origin[points.batch]) / grid_size).long()
+    depth = max(GRID_DEPTH, min_depth)
+    if int(grid.max()) >= 1 << depth:
+        raise ValueError(
+            f"grid_sample: a cloud spans {float(grid.max()) * grid_size:.2f} m, more than the grid's "
+            f"{(1 << depth) * grid_size:.2f} m ({1 << depth} voxels of {grid_size} m a side, GRID_DEPTH)"
+        )
     voxels, inverse = torch.unique(encode(grid, points.batch, "z", depth), return_inverse=True)
     vgrid, vbatch = decode(voxels, "z", depth)
     coord = _segment_mean(points.coord, inverse, len(voxels))

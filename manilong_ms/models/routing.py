@@ -64,27 +64,40 @@ class StateRoutingNet(nn.Module):
         peak = x.new_zeros(n, c).scatter_reduce(0, batch[:, None].expand(-1, c), x, reduce="amax", include_self=False)
         return self.scene(torch.cat([mean, peak], 1)) + self.robot(state)
 
+    def demo_steps(self, demo: PointBatch, demo_state: torch.Tensor) -> torch.Tensor:
+        """The K macro-step clouds of one demo and their states (K, ROBOT_STATE_DIM) -> the demo's step tokens in
+        their context (K, width). A policy computes them once per demonstration: every cloud goes through the
+        backbone on its own (patches never span two clouds, norms are per point), so this equals ``forward``'s."""
+        k = demo.num_clouds
+        if demo_state.shape != (k, ROBOT_STATE_DIM):
+            raise ValueError(
+                f"StateRoutingNet: the demo's states must be ({k}, {ROBOT_STATE_DIM}), got {tuple(demo_state.shape)}"
+            )
+        steps = _tokens_as_rows(self._tokens(demo, demo_state)[None])
+        zeros = steps.x.new_zeros(1, 1, steps.x.shape[2])
+        return self.demo_context(steps, steps, zeros, zeros)[0]
+
+    def score(self, steps: torch.Tensor, live: PointBatch, live_state: torch.Tensor) -> torch.Tensor:
+        """The demo's step tokens (K, width, from ``demo_steps``); live: B clouds, live_state (B, ROBOT_STATE_DIM)
+        -> logits (B, K) over the demo's steps."""
+        b, (k, w) = live.num_clouds, steps.shape
+        if live_state.shape != (b, ROBOT_STATE_DIM):
+            raise ValueError(
+                f"StateRoutingNet: the live states must be ({b}, {ROBOT_STATE_DIM}), got {tuple(live_state.shape)}"
+            )
+        zeros = steps.new_zeros(1, 1, w)
+        rows = _tokens_as_rows(steps[None].expand(b, k, w))
+        query = _tokens_as_rows(self._tokens(live, live_state)[:, None])
+        for layer in self.cross:
+            query = query.with_x(layer(query, rows, zeros, zeros))
+        return (self.query(query.x) @ self.key(rows.x).transpose(1, 2)).squeeze(1) / w**0.5
+
     def forward(
         self, demo: PointBatch, demo_state: torch.Tensor, live: PointBatch, live_state: torch.Tensor
     ) -> torch.Tensor:
         """demo: the K macro-step clouds of one demo, demo_state (K, ROBOT_STATE_DIM); live: B clouds, live_state
         (B, ROBOT_STATE_DIM) -> logits (B, K) over the demo's steps."""
-        k, b = demo.num_clouds, live.num_clouds
-        if demo_state.shape != (k, ROBOT_STATE_DIM) or live_state.shape != (b, ROBOT_STATE_DIM):
-            raise ValueError(
-                f"StateRoutingNet: states must be ({k}, {ROBOT_STATE_DIM}) and ({b}, {ROBOT_STATE_DIM}), "
-                f"got {tuple(demo_state.shape)} and {tuple(live_state.shape)}"
-            )
-        tokens = self._tokens(demo.cat(live), torch.cat([demo_state, live_state]))
-        w = tokens.shape[1]
-        zeros = tokens.new_zeros(1, 1, w)
-        steps = _tokens_as_rows(tokens[:k][None])
-        steps = steps.with_x(self.demo_context(steps, steps, zeros, zeros)).x.expand(b, k, w)
-        steps = _tokens_as_rows(steps)
-        query = _tokens_as_rows(tokens[k:, None])
-        for layer in self.cross:
-            query = query.with_x(layer(query, steps, zeros, zeros))
-        return (self.query(query.x) @ self.key(steps.x).transpose(1, 2)).squeeze(1) / w**0.5
+        return self.score(self.demo_steps(demo, demo_state), live, live_state)
 
 
 def _tokens_as_rows(x: torch.Tensor) -> Dense:

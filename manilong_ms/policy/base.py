@@ -19,8 +19,8 @@ from tensordict import TensorDict
 
 from manilong_ms.decompose import Phase
 from manilong_ms.demos import Demo
+from manilong_ms.frames import demo_frames
 from manilong_ms.observation import Observation, Segmentation
-from manilong_ms.train.data import demo_frames
 
 
 @dataclass
@@ -34,8 +34,11 @@ class Action:
     """the demo decision frame the action was derived from (diagnostics)"""
 
 
-PERCEPTION = ("region", "routing", "matching", "procrustes", "registration")
+PERCEPTION = ("region", "demo-routing", "routing", "matching", "procrustes", "registration")
 """the parts of a learned policy's perception that ``Policy.perception`` times"""
+IN_RESET = ("region", "demo-routing")
+"""the parts that run once per demonstration, in ``reset``: region prediction on every demo frame and the router's
+encoding of the demo's steps; the others run in every ``act``"""
 
 
 @dataclass(frozen=True)
@@ -68,7 +71,7 @@ class Policy(ABC):
     """True only for the oracle baseline: the evaluation gives it the segmentation and object poses beside the
     observation; every other policy gets ``segmentation=None``"""
     perception: Mapping[str, float] = MappingProxyType({})
-    """seconds spent in each part of ``PERCEPTION`` since ``reset`` (region prediction runs once, in ``reset``);
+    """seconds spent in each part of ``PERCEPTION`` since ``reset`` (those of ``IN_RESET`` run in ``reset``);
     empty for policies without learned perception"""
 
     @abstractmethod

@@ -21,10 +21,10 @@ import numpy as np
 
 from manilong_ms.decompose import keyframes
 from manilong_ms.demos import Demo
+from manilong_ms.frames import demo_signals
 from manilong_ms.observation import Observation
 from manilong_ms.policy.base import Policy, PolicyOptions, register_policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
-from manilong_ms.train.data import demo_signals
 
 
 def keyframe_decisions(demo: Demo) -> list[int]:

@@ -23,7 +23,10 @@ from typing import Literal
 import numpy as np
 import torch
 
+from manilong_ms.checkpoint import default_run, load_model
+from manilong_ms.decompose import STAGES
 from manilong_ms.demos import Demo
+from manilong_ms.frames import demo_signals, frame_clouds, previous_collision
 from manilong_ms.models.routing import robot_state
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import ESTIMATORS, Estimator
@@ -37,9 +40,6 @@ from manilong_ms.policy.base import (
     register_policy,
 )
 from manilong_ms.registration import RegionRegistration, RegistrationConfig, register_region
-from manilong_ms.train.checkpoint import default_run, load_model
-from manilong_ms.train.data import PHASES, demo_signals
-from manilong_ms.train.objectives import frame_clouds, previous_collision
 from manilong_ms.vlm import VLMConfig, decompose_vlm
 
 MIN_REGION_POINTS = 16
@@ -115,7 +115,7 @@ class ManiLongShotPolicy(Policy):
         k = len(self.demo)
         self.steps = k
         cur = torch.arange(k - 1)
-        post = (self.demo["phase"][cur] == PHASES.index("post-contact")) & self.positioning
+        post = (self.demo["phase"][cur] == STAGES.index("post-contact")) & self.positioning
         p = self.points["region"]
         with self._timed("region"):
             out = self.region_net(self._clouds(cur, p).points, self._clouds(cur + 1, p).points, post.to(self.device))
@@ -126,8 +126,10 @@ class ManiLongShotPolicy(Policy):
             masks[small] = masks[small].scatter(1, top[small], True)
         self.regions = masks
         if self.routes:
-            self.route_demo = self._clouds(torch.arange(k), self.points["router"]).points
-            self.route_state = robot_state(self.demo["qpos"], self.demo["step"]).to(self.device)
+            with self._timed("demo-routing"):
+                demo_state = robot_state(self.demo["qpos"], self.demo["step"]).to(self.device)
+                clouds = self._clouds(torch.arange(k), self.points["router"]).points
+                self.route_steps = self.router_net.demo_steps(clouds, demo_state)
         self.decision, self.gripper_open, self.last_collision, self.last_step = 0, True, True, -1
 
     def route(self, obs: Observation) -> int | None:
@@ -136,7 +138,7 @@ class ManiLongShotPolicy(Policy):
         collision = torch.tensor([self.last_collision])
         live_route = frame_clouds(row, collision, _identity(1), self.points["router"], self.device)
         state = robot_state(row["qpos"], torch.tensor([self.decision])).to(self.device)
-        logits = self.router_net(self.route_demo, self.route_state, live_route.points, state)[0]
+        logits = self.router_net.score(self.route_steps, live_route.points, state)[0]
         return int((logits[: self.steps - 1].log_softmax(-1) + self.route_prior(obs.gripper_opening)).argmax())
 
     def route_prior(self, gripper_opening: float) -> torch.Tensor:

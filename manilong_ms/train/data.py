@@ -30,67 +30,17 @@ from tqdm import tqdm
 
 from manilong_ms.cache import atomic_path, atomic_write_text
 from manilong_ms.datasets import MANIFEST, file_sha256
-from manilong_ms.decompose import Phase, decompose_rules
 from manilong_ms.demos import Demo, load_demo
-from manilong_ms.geometry import pose_matrix
+from manilong_ms.frames import demo_frames
 from manilong_ms.labels import LabelError, label_pair
 
 FORMAT = "manilong-ms training data v1"
-PHASES = ("pre-contact", "grasping", "post-contact")
 VALIDATION_EVERY = 10
 """demo index % VALIDATION_EVERY == VALIDATION_EVERY - 1 is held out"""
-GRIPPER_OPEN_ABOVE = 0.0
-"""gripper commands above this are 'open' (the controller's action is normalised to [-1, 1])"""
 
 
 class TrainingDataError(ValueError):
     """The dataset folder cannot be turned into training data, or built data is missing or stale."""
-
-
-def demo_signals(demo: Demo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The decomposers' inputs: gripper command, gripper opening and arm joint velocities per control step."""
-    robot = demo.robot
-    return robot["gripper_command"], robot["gripper_opening"][:, 0], robot["qvel"][:, :7]
-
-
-def _phase_of_steps(phases: list[Phase], steps: list[int]) -> list[int]:
-    out = []
-    for s in steps:
-        phase = next((p for p in phases if p.start <= s <= p.end), phases[-1])
-        out.append(PHASES.index(phase.stage))
-    return out
-
-
-def demo_frames(
-    demo: Demo, demo_index: int, task_index: int, validation: bool, phases: list[Phase] | None = None
-) -> dict[str, np.ndarray]:
-    """One row per decision frame of ``demo``: cloud, robot state, poses and flags (numpy, stacked); the phase of
-    each frame from ``phases`` (default: the rule decomposer's)."""
-    if "xyz" not in demo.decisions[0]:
-        raise TrainingDataError(f"{demo.task_id} seed {demo.seed}: the demo was generated without point clouds")
-    steps = [f["step"] for f in demo.decisions]
-    tcp = pose_matrix(torch.from_numpy(demo.robot["tcp_pose"][steps]).double()).numpy()
-    action = np.concatenate([tcp[1:], tcp[-1:]])
-    commands = demo.robot["gripper_command"]
-    before = [commands[s - 1] if s > 0 else 1.0 for s in steps]
-    after = [commands[min(s, len(commands)) - 1] if s > 0 else 1.0 for s in steps[1:]] + [before[-1]]
-    k = len(steps)
-    return dict(
-        xyz=np.stack([f["xyz"] for f in demo.decisions]).astype(np.float16),
-        rgb=np.stack([f["rgb"] for f in demo.decisions]).astype(np.uint8),
-        tcp=tcp.astype(np.float32),
-        action=action.astype(np.float32),
-        qpos=demo.robot["qpos"][steps].astype(np.float32),
-        gripper_open=(np.asarray(before) > GRIPPER_OPEN_ABOVE).astype(np.float32),
-        action_gripper_open=(np.asarray(after) > GRIPPER_OPEN_ABOVE).astype(np.float32),
-        collision=np.asarray([f["collision"] for f in demo.decisions], dtype=bool),
-        step=np.arange(k, dtype=np.int64),
-        num_steps=np.full(k, k, dtype=np.int64),
-        phase=np.asarray(_phase_of_steps(phases or decompose_rules(*demo_signals(demo)).phases, steps), np.int64),
-        demo=np.full(k, demo_index, dtype=np.int64),
-        task=np.full(k, task_index, dtype=np.int64),
-        validation=np.full(k, validation, dtype=bool),
-    )
 
 
 def pair_rows(a: Demo, b: Demo, first_a: int, first_b: int) -> tuple[dict[str, np.ndarray], list[str]]:

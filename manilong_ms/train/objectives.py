@@ -10,17 +10,15 @@ import math
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict
 from torch import nn
 
+from manilong_ms.checkpoint import NETWORKS
+from manilong_ms.decompose import STAGES
+from manilong_ms.frames import frame_clouds, previous_collision
 from manilong_ms.geometry import transform_points, yaw_shift
-from manilong_ms.models.features import point_features
 from manilong_ms.models.losses import routing_loss
-from manilong_ms.models.matching import MatchingConfig, RegionMatchingNet
-from manilong_ms.models.ptv3 import PointBatch
-from manilong_ms.models.region import RegionConfig, RegionPredictionNet
-from manilong_ms.models.routing import RoutingConfig, StateRoutingNet, robot_state
-from manilong_ms.train.data import PHASES, TrainingData
+from manilong_ms.models.routing import robot_state
+from manilong_ms.train.data import TrainingData
 
 MATCH_RADIUS = 0.03
 """a predicted correspondence is correct when its live point lies within this distance (m) of where the demo
@@ -48,47 +46,6 @@ def augmentation(cfg: AugmentConfig, n: int, generator: torch.Generator | None) 
     return yaw_shift(yaw, shift)
 
 
-@dataclass
-class Clouds:
-    """Network input for a set of frames, moved by per-frame rigid motions."""
-
-    points: PointBatch
-    xyz: list[torch.Tensor]  # per cloud, the (moved) points actually used
-    tcp: torch.Tensor  # (B, 4, 4) moved TCP poses
-    action: torch.Tensor  # (B, 4, 4) moved action poses
-
-
-def frame_clouds(
-    rows: TensorDict,
-    previous_collision: torch.Tensor,
-    motion: torch.Tensor,
-    points: int,
-    device: torch.device,
-    masks: torch.Tensor | None = None,
-) -> Clouds:
-    """Clouds of ``rows`` of ``frames`` (first ``points`` points: the stored order is farthest-point order),
-    moved by ``motion`` (B, 4, 4); with ``masks`` (B, points) only the masked points of each."""
-    xyz = transform_points(motion, rows["xyz"][:, :points].double())
-    tcp = motion @ rows["tcp"].double()
-    action = motion @ rows["action"].double()
-    rgb = rows["rgb"][:, :points]
-    feats = point_features(xyz.float(), rgb, tcp.float(), rows["gripper_open"], previous_collision.float())
-    clouds, kept = [], []
-    for b in range(len(xyz)):
-        keep = slice(None) if masks is None else masks[b]
-        kept.append(xyz[b, keep].float())
-        clouds.append((kept[-1].to(device), feats[b, keep].to(device)))
-    return Clouds(PointBatch.from_list(clouds), kept, tcp, action)
-
-
-def previous_collision(frames: TensorDict, index: torch.Tensor) -> torch.Tensor:
-    """The collision flag the robot last moved with at each of ``frames``' rows ``index`` (True before the first
-    action of a demo)."""
-    step = frames["step"][index]
-    earlier = frames["collision"][(index - 1).clamp(min=0)]
-    return torch.where(step > 0, earlier, torch.ones_like(earlier))
-
-
 class Objective:
     """One network's model, batches, loss and validation metrics."""
 
@@ -101,7 +58,7 @@ class Objective:
         self.config, self.augment, self.points = config, augment, points
 
     def build(self) -> nn.Module:
-        raise NotImplementedError
+        return NETWORKS[self.name][0](self.config)
 
     def batch(self, data: TrainingData, pairs: torch.Tensor, generator: torch.Generator | None, device) -> dict:
         raise NotImplementedError
@@ -117,9 +74,6 @@ class Objective:
 class RegionObjective(Objective):
     name, primary = "region", "iou"
 
-    def build(self) -> nn.Module:
-        return RegionPredictionNet(self.config)
-
     def batch(self, data, pairs, generator, device):
         rows = data.pairs[pairs]
         a = rows["frame_a"]
@@ -131,7 +85,7 @@ class RegionObjective(Objective):
         return dict(
             cur=cur.points,
             nxt=nxt.points,
-            post=(phase == PHASES.index("post-contact")).to(device),
+            post=(phase == STAGES.index("post-contact")).to(device),
             target=target,
             phase=phase,
         )
@@ -149,16 +103,13 @@ class RegionObjective(Objective):
             inter, union = float((p & t).sum()), float((p | t).sum())
             iou = inter / union if union else 1.0
             f1 = 2 * inter / (float(p.sum()) + float(t.sum())) if union else 1.0
-            for key, value in (("iou", iou), ("f1", f1), (f"iou_{PHASES[phase]}", iou), (f"f1_{PHASES[phase]}", f1)):
+            for key, value in (("iou", iou), ("f1", f1), (f"iou_{STAGES[phase]}", iou), (f"f1_{STAGES[phase]}", f1)):
                 out.setdefault(key, []).append(value)
         return out
 
 
 class MatcherObjective(Objective):
     name, primary = "matcher", "precision"
-
-    def build(self) -> nn.Module:
-        return RegionMatchingNet(self.config)
 
     def batch(self, data, pairs, generator, device):
         rows = data.pairs[pairs]
@@ -221,9 +172,6 @@ class MatcherObjective(Objective):
 class RouterObjective(Objective):
     name, primary = "router", "accuracy"
 
-    def build(self) -> nn.Module:
-        return StateRoutingNet(self.config)
-
     def batch(self, data, pairs, generator, device):
         rows = data.pairs[pairs]
         items = []
@@ -268,8 +216,4 @@ class RouterObjective(Objective):
         return dict(accuracy=hits)
 
 
-OBJECTIVES: dict[str, tuple[type[Objective], type]] = dict(
-    region=(RegionObjective, RegionConfig),
-    matcher=(MatcherObjective, MatchingConfig),
-    router=(RouterObjective, RoutingConfig),
-)
+OBJECTIVES: dict[str, type[Objective]] = {o.name: o for o in (RegionObjective, MatcherObjective, RouterObjective)}

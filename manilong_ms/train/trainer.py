@@ -25,7 +25,7 @@ from torchrl.data.replay_buffers.samplers import Sampler
 from tqdm import tqdm
 
 from manilong_ms.cache import atomic_write_text
-from manilong_ms.train.checkpoint import load_checkpoint, save_checkpoint
+from manilong_ms.checkpoint import load_checkpoint, save_checkpoint
 from manilong_ms.train.config import OptimConfig, TrainConfig
 from manilong_ms.train.data import TrainingData, build_training_data
 from manilong_ms.train.objectives import OBJECTIVES, Objective
@@ -36,7 +36,7 @@ class TrainingError(RuntimeError):
 
 
 def objective_for(cfg: TrainConfig) -> Objective:
-    objective_cls, _ = OBJECTIVES[cfg.network]
+    objective_cls = OBJECTIVES[cfg.network]
     return objective_cls(getattr(cfg, cfg.network), cfg.augment, cfg.points)
 
 

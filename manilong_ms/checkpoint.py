@@ -16,11 +16,20 @@ from torch import nn
 import manilong_ms
 import manilong_ms.assets
 from manilong_ms.cache import atomic_path
+from manilong_ms.models.matching import MatchingConfig, RegionMatchingNet
+from manilong_ms.models.region import RegionConfig, RegionPredictionNet
+from manilong_ms.models.routing import RoutingConfig, StateRoutingNet
 
 FORMAT = "manilong-ms checkpoint v1"
 CHECKPOINTS = Path(manilong_ms.assets.__file__).resolve().parent / "checkpoints"
 """the package's committed checkpoints (``assets/checkpoints/<size>/<network>``)"""
 DEFAULT_SIZE = "tiny"
+NETWORKS: dict[str, tuple[type[nn.Module], type]] = dict(
+    region=(RegionPredictionNet, RegionConfig),
+    matcher=(RegionMatchingNet, MatchingConfig),
+    router=(StateRoutingNet, RoutingConfig),
+)
+"""the networks a checkpoint can hold: class and config class by name"""
 
 
 class CheckpointError(RuntimeError):
@@ -67,19 +76,17 @@ def load_model(
 ) -> tuple[str, nn.Module, dict]:
     """(network name, model in eval mode, the run's training config as a dict) from a run folder; with
     ``network``, a run of another network is refused."""
-    from manilong_ms.train.objectives import OBJECTIVES
-
     path = run_dir_model(run)
     state = load_checkpoint(path)
     found = state["network"]
-    if found not in OBJECTIVES:
+    if found not in NETWORKS:
         raise CheckpointError(f"{path}: unknown network {found!r}")
     if network is not None and found != network:
         raise CheckpointError(f"{path} holds a {found} network, not the {network} network expected there")
     network = found
     config = json.loads(state["config"])
-    objective_cls, net_cfg_cls = OBJECTIVES[network]
-    model = objective_cls(net_cfg_cls(**config[network]), None, config["points"]).build()
+    net_cls, net_cfg_cls = NETWORKS[network]
+    model = net_cls(net_cfg_cls(**config[network]))
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as err:
