@@ -165,22 +165,25 @@ class RunFolderError(ValueError):
     """A run folder holds the episodes of another run."""
 
 
-def claim_folder(out: Path, identity: dict) -> None:
+def claim_folder(out: Path, identity: dict, arguments: dict | None = None) -> None:
     """Marks ``out`` as the folder of the run ``identity`` (``out/run.json``: policy, configuration, decision
     budget), so that rerunning it resumes; a folder holding another run's episodes is refused, since they would
-    be skipped and counted as this run's. (A folder from before ``run.json`` is taken as it is.)"""
+    be skipped and counted as this run's. ``arguments`` (the command's, verbatim) are stored beside the identity
+    as the latest invocation's: they may differ between the invocations of one run (more seeds, other workers).
+    (A folder from before ``run.json`` is taken as it is.)"""
     path = out / "run.json"
     identity = json.loads(json.dumps(identity))  # as stored: tuples are lists
     if path.exists():
         held = json.loads(path.read_text())
+        held.pop("arguments", None)
         if held != identity:
             raise RunFolderError(
                 f"{out} holds the episodes of another run ({json.dumps(held, sort_keys=True)}), not of this one "
                 f"({json.dumps(identity, sort_keys=True)}): give another --out"
             )
-        return
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps(identity, indent=2, sort_keys=True))
+    stored = identity if arguments is None else dict(identity, arguments=arguments)
+    atomic_write_text(path, json.dumps(stored, indent=2, sort_keys=True))
 
 
 def check_policy(make_policy: Callable[[], object], demos: list[Path]):
@@ -243,16 +246,18 @@ def evaluate_policy(
     wandb_mode: str = "offline",
     num_envs: int = 0,
     backend: str = "auto",
+    arguments: dict | None = None,
 ) -> dict:
     """Runs every missing episode of ``demos`` (task -> variation -> its one demonstration, see
     ``one_shot_demos``), writes ``out/results.json`` and logs the per-task success, a table and the videos to wandb
     (``wandb_mode``: offline, online or disabled). ``num_envs`` > 0: batches of that many episodes in lockstep
     (``manilong_ms.eval.batched``; ``backend`` cuda: one physx_cuda env, cpu: single-env processes, auto: cuda
-    when present) with ``workers`` planner processes; else a pool of ``workers`` single-env processes. Videos are
+    when present) with ``workers`` planner processes; else a pool of ``workers`` single-env processes. ``arguments``
+    (the command's, ``EvalConfig.as_json``) are stored in ``out/run.json``. Videos are
     rendered in that pool; a batched run renders them afterwards by re-running each task's first success and
     first failure there (on a single physx_cpu env, named by the outcome of that re-run)."""
     policy = check_policy(make_policy, [path for by_var in demos.values() for path in list(by_var.values())[:1]])
-    claim_folder(out, dict(policy=policy_name, config=config or {}, budget=protocol.budget))
+    claim_folder(out, dict(policy=policy_name, config=config or {}, budget=protocol.budget), arguments)
     done = finished(out)
     videos = str(out / "videos")
     jobs = [

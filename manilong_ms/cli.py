@@ -18,15 +18,14 @@ import tyro
 from tqdm import tqdm
 
 from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
+from manilong_ms.eval.config import EvalConfig, Suite
 from manilong_ms.eval.model_bench import ModelsBench
 from manilong_ms.eval.rollout import EvalBench
-from manilong_ms.policy import POLICIES, Estimator
+from manilong_ms.policy import Estimator
 from manilong_ms.train.config import NETWORKS, TrainConfig
 from manilong_ms.usage import AtLeast, Exists, Output, Task, UsageError, checked, one_line_parse_errors
 
 JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
-Suite = Literal["sh", "lh", "lh-1", "lh-2", "lh-3", "slice", "all"]
-"""``tasks.registry.SUITES`` (spelled out here: the CLI's help is built without importing the tasks)"""
 
 
 def _tasks():
@@ -477,77 +476,37 @@ def validate(
 
 
 @checked
-def evaluate(
-    policy: Literal[POLICIES],
-    out: Annotated[Path, Output()],
-    data: Annotated[Path, Exists("dir")],
-    tasks: Annotated[list[str] | None, Task()] = None,
-    suite: Suite | None = None,
-    seeds: Annotated[int, AtLeast(1)] = 5,
-    trials: Annotated[int, AtLeast(1)] = 25,
-    budget: Annotated[int, AtLeast(0)] = 0,
-    workers: Annotated[int, AtLeast(0)] = 1,
-    checkpoint: Annotated[Path | None, Exists("dir")] = None,
-    positioning: bool = True,
-    decompose: Literal["rules", "vlm"] = "rules",
-    matcher: Estimator = "learned",
-    videos: Annotated[int, AtLeast(0)] = 1,
-    all_variations: bool = False,
-    num_envs: Annotated[int, AtLeast(0)] = 0,
-    backend: Literal["auto", "cuda", "cpu"] = "auto",
-    wandb_mode: Literal["offline", "online", "disabled"] = "offline",
-) -> None:
+def evaluate(cfg: Annotated[EvalConfig, tyro.conf.arg(name="")]) -> None:
     """One-shot evaluation: each task imitates its one demonstration DATA/<task>/oneshot/episode_000000.h5 on new
-    layouts. Writes OUT/results.json, OUT/episodes.jsonl, OUT/videos/*.mp4 and a wandb run; rerunning the same
-    command skips finished episodes (an OUT holding another run's episodes is refused).
+    layouts. Writes OUT/results.json, OUT/episodes.jsonl, OUT/videos/*.mp4, OUT/run.json (the arguments) and a
+    wandb run; rerunning the same command skips finished episodes (an OUT holding another run's episodes is
+    refused)."""
+    from manilong_ms.eval.rollout import evaluate_policy, one_shot_demos
+    from manilong_ms.policy import policy_factory
 
-    Args:
-        policy: 'manilong' (ManiLong-Shot), 'imop' (the IMOP recipe), 'replay' (the demo open loop) or
-            'oracle' (privileged: ground-truth perception, the execution pipeline's ceiling).
-        out: run folder.
-        data: dataset folder holding the one-shot demonstrations.
-        tasks: task ids to evaluate (and/or --suite).
-        suite: the tasks a suite evaluates: 'slice' (the vertical slice's long-horizon tasks), 'sh', 'lh',
-            'lh-1', 'lh-2', 'lh-3' (by level) or 'all'.
-        seeds: evaluation seeds; the success rate's mean and std are over them.
-        trials: new layouts per seed.
-        budget: decisions per episode (0: 25 for short-horizon, 50 for long-horizon tasks).
-        workers: single-env worker processes (0: run the episodes in this process; with --num-envs: motion-planner
-            processes, 0 for none).
-        checkpoint: a folder holding region/, matcher/ and router/ runs (default: the committed tiny models).
-        positioning: use the positioning network for post-contact regions (--no-positioning: the paper's ablation).
-        decompose: how the demo is split into phases: 'rules' or 'vlm' (the paper's VLM ablation).
-        matcher: ManiLong-Shot's pose estimator: 'learned' (the paper's matcher and weighted Procrustes),
-            'registration' (geometric registration of the region) or 'hybrid' (registration where the learned
-            matcher puts the region).
-        videos: episodes per task written as mp4 (the first trials of seed 0), plus a first success and failure.
-        all_variations: every task variation with its own demonstration (DATA/<task>/variations/).
-        num_envs: run batches of this many episodes in lockstep (0: the worker pool).
-        backend: for --num-envs: 'cuda' (one physx_cuda env), 'cpu' (single-env processes), 'auto'.
-        wandb_mode: wandb logging (offline runs go to OUT/wandb).
-    """
-    from manilong_ms.eval.rollout import Protocol, evaluate_policy, one_shot_demos
-    from manilong_ms.policy import PolicyOptions, policy_factory
-
-    chosen = _chosen_tasks(tasks, suite)
-    if num_envs > 0 and backend == "cuda" and not torch.cuda.is_available():
+    chosen = _chosen_tasks(cfg.tasks, cfg.suite)
+    if cfg.num_envs > 0 and cfg.backend == "cuda" and not torch.cuda.is_available():
         raise UsageError("--backend cuda: no CUDA device on this machine (use --backend cpu or auto)")
-    demos = {task: one_shot_demos(data, task, all_variations) for task in chosen}
-    make = policy_factory(policy, PolicyOptions(checkpoint, positioning, decompose, matcher))
-    config = dict(
-        policy=policy,
-        checkpoint=str(checkpoint) if checkpoint else "default",
-        positioning=positioning,
-        decompose=decompose,
-        matcher=matcher,
+    demos = {task: one_shot_demos(cfg.data, task, cfg.all_variations) for task in chosen}
+    make = policy_factory(cfg.policy, cfg.policy_options())
+    results = evaluate_policy(
+        cfg.policy,
+        make,
+        demos,
+        cfg.out,
+        cfg.protocol(),
+        cfg.workers,
+        cfg.policy_config(),
+        cfg.wandb_mode,
+        cfg.num_envs,
+        cfg.backend,
+        cfg.as_json(),
     )
-    protocol = Protocol(seeds, trials, budget, videos, all_variations)
-    results = evaluate_policy(policy, make, demos, out, protocol, workers, config, wandb_mode, num_envs, backend)
     for task, row in results["tasks"].items():
         print(
             f"{task:34s} success {row['success_mean']:.2f} ± {row['success_std']:.2f} over {row['episodes']} episodes"
         )
-    print(json.dumps(dict(out=str(out), summary=results["summary"])))
+    print(json.dumps(dict(out=str(cfg.out), summary=results["summary"])))
 
 
 @checked

@@ -1,5 +1,6 @@
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -124,6 +125,29 @@ def test_results_schema_and_resume(demo_path, tmp_path):
         evaluate_policy("oracle", OraclePolicy, demos, tmp_path, protocol, workers=1, wandb_mode="disabled")
     with pytest.raises(RunFolderError, match='"budget": 2'):
         evaluate_policy("replay", ReplayPolicy, demos, tmp_path, Protocol(2, 1, budget=5), wandb_mode="disabled")
+
+
+def test_the_evaluation_arguments_are_one_dataclass_stored_verbatim_in_run_json(tmp_path):
+    import tyro
+
+    from manilong_ms.eval.config import EvalConfig
+    from manilong_ms.eval.rollout import claim_folder
+
+    args = ["--policy", "manilong", "--out", str(tmp_path / "run"), "--data", str(tmp_path), "--suite", "slice"]
+    cfg = tyro.cli(EvalConfig, args=[*args, "--matcher", "registration", "--seeds", "2", "--no-positioning"])
+    assert cfg.protocol() == Protocol(seeds=2, trials=25, budget=0, videos=1)
+    assert cfg.policy_options().estimator == "registration" and cfg.policy_options().positioning is False
+    identity = dict(policy=cfg.policy, config=cfg.policy_config(), budget=cfg.budget)
+    claim_folder(cfg.out, identity, cfg.as_json())
+    stored = json.loads((cfg.out / "run.json").read_text())["arguments"]
+    paths = {k: Path(v) for k, v in stored.items() if k in ("out", "data")}
+    assert EvalConfig(**stored | paths) == cfg, "run.json holds every argument as given"
+    more = dataclasses.replace(cfg, seeds=5, workers=2)  # more seeds into the same run: resumed
+    claim_folder(more.out, dict(identity), more.as_json())
+    assert json.loads((cfg.out / "run.json").read_text())["arguments"]["seeds"] == 5
+    learned = dataclasses.replace(cfg, matcher="learned")
+    with pytest.raises(RunFolderError, match="another run"):
+        claim_folder(cfg.out, dict(policy=cfg.policy, config=learned.policy_config(), budget=0), learned.as_json())
 
 
 @pytest.fixture(scope="module")
