@@ -37,7 +37,7 @@ from manilong_ms.eval.rollout import (
     episode_runner,
     finished,
 )
-from manilong_ms.geometry import yaw_about
+from manilong_ms.geometry import pose_matrix, yaw_about
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
@@ -67,6 +67,28 @@ def symmetric_pose_error(
         turns = [2 * np.pi * i / order for i in range(order)]
     errors = [pose_error(turned_about(pose, center, t), reference, symmetric) for t in turns]
     return min(errors, key=lambda e: e[0] + e[1] / 5)
+
+
+UNMOVED_WITHIN = 0.01
+"""m: an object this near to where it was at the episode's first decision has not been used yet"""
+
+
+def exchanged_references(
+    reference: np.ndarray, obj: str, poses: dict[str, np.ndarray], start: dict[str, np.ndarray], task
+) -> list[tuple[np.ndarray, str]]:
+    """The oracle's pose ``reference`` relative to ``obj``, and the same pose relative to each object the task
+    declares interchangeable with it (``interchangeable``), as (pose, object) pairs; only while ``obj`` and the
+    other have not moved since ``start`` (their positions at the first decision): a cube already stacked, or the
+    one in the hand, is not another choice."""
+    out = [(reference, obj)]
+    if np.linalg.norm(poses[obj][:3] - start[obj][:3]) > UNMOVED_WITHIN:
+        return out
+    own = pose_matrix(torch.from_numpy(poses[obj]).double()).numpy()
+    for other in task.interchangeable_with(obj, poses):
+        if np.linalg.norm(poses[other][:3] - start[other][:3]) <= UNMOVED_WITHIN:
+            moved = pose_matrix(torch.from_numpy(poses[other]).double()).numpy() @ np.linalg.inv(own)
+            out.append((moved @ reference, other))
+    return out
 
 
 def pose_error(pose: np.ndarray, reference: np.ndarray, symmetric: bool) -> tuple[float, float]:
@@ -121,6 +143,8 @@ class Shadowed(Policy):
     def act(self, obs: Observation, segmentation: Segmentation | None = None) -> Action | None:
         seg = segmentation
         k = self.oracle.decision
+        if k == 0:
+            self.start = {name: pose.copy() for name, pose in seg.poses.items()}
         action = self.oracle.act(obs, seg)
         if action is None:
             return None
@@ -138,9 +162,16 @@ class Shadowed(Policy):
                 gripper_agrees=mine.gripper_open == action.gripper_open,
             )
             obj = self.oracle.references[-1].split(":")[0]  # the object the oracle carried the pose by, if any
-            order = self.task.symmetry_of(obj) if obj in seg.poses else None
-            if order is not None:
-                cm, deg = symmetric_pose_error(mine.pose, action.pose, gripper_open, seg.poses[obj][:3], order)
+            if obj in seg.poses:
+                errors = []
+                for reference, o in exchanged_references(action.pose, obj, seg.poses, self.start, self.task):
+                    order = self.task.symmetry_of(o)
+                    errors.append(
+                        pose_error(mine.pose, reference, gripper_open)
+                        if order is None
+                        else symmetric_pose_error(mine.pose, reference, gripper_open, seg.poses[o][:3], order)
+                    )
+                cm, deg = min(errors, key=lambda e: e[0] + e[1] / 5)
             row.update(symmetric_translation_cm=round(cm, 3), symmetric_rotation_deg=round(deg, 3))
             registration = getattr(self.shadow, "last_registration", None)
             if registration is not None and self.shadow.estimator != "learned":
@@ -261,7 +292,8 @@ def render_diagnosis(diagnosis: dict) -> str:
         f"# Where {diagnosis['policy']} loses (oracle-driven, {regions})",
         "",
         f"Pose errors against the oracle's: median cm / deg; within: the share within {cm:g} cm and {deg:g} deg; "
-        "symmetric: a turn of the region's object that leaves it looking the same (the task's ``symmetries``) "
+        "symmetric: a turn of the region's object that leaves it looking the same (the task's ``symmetries``), or "
+        "the same pose relative to an unused object the task does not tell apart from it (``interchangeable``), "
         "counts as no error.",
         "",
         f"| task | decisions | routing | pose | within | within, symmetric | routed right: pose | {' | '.join(STAGES)} "

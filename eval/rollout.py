@@ -16,6 +16,7 @@ to ``episodes.jsonl`` at once, so a rerun skips it; ``results.json`` is rewritte
 
 from __future__ import annotations
 
+import itertools
 import json
 import multiprocessing as mp
 import time
@@ -463,8 +464,9 @@ class EvalBench:
     """lockstep batch sizes timed on physx_cuda (only with CUDA)"""
     budget: Annotated[int, AtLeast(0)] = 0
     """decisions per episode (0: the task's)"""
-    matcher: Estimator = "learned"
-    """ManiLong-Shot's pose estimator (see ``manilong eval --matcher``)"""
+    matcher: tuple[Estimator, ...] = ("learned",)
+    """ManiLong-Shot's pose estimators (see ``manilong eval --matcher``), each timed in this run as its own row
+    (the other policies have none)"""
     json: bool = False
     """print the report as JSON"""
 
@@ -485,35 +487,37 @@ class EvalBench:
             if not (data / self.task / "oneshot" / "episode_000000.h5").exists():
                 generate(self.task, num_demos=1, split="oneshot", out=data)
             demos = {self.task: one_shot_demos(data, self.task)}
-            for policy in self.policies:
-                for device, num_envs, episodes in setups:
-                    start = time.perf_counter()
-                    results = evaluate_policy(
-                        policy,
-                        policy_factory(policy, PolicyOptions(estimator=self.matcher)),
-                        demos,
-                        Path(tmp) / f"{policy}-{device}-{num_envs}",
-                        Protocol(seeds=1, trials=episodes, budget=self.budget),
-                        self.workers,
-                        wandb_mode="disabled",
+            runs = [(p, m) for p in self.policies for m in (self.matcher if p == "manilong" else (None,))]
+            for (policy, matcher), (device, num_envs, episodes) in itertools.product(runs, setups):
+                start = time.perf_counter()
+                options = PolicyOptions(estimator=matcher) if matcher else PolicyOptions()
+                results = evaluate_policy(
+                    policy,
+                    policy_factory(policy, options),
+                    demos,
+                    Path(tmp) / f"{policy}-{matcher}-{device}-{num_envs}",
+                    Protocol(seeds=1, trials=episodes, budget=self.budget),
+                    self.workers,
+                    wandb_mode="disabled",
+                    num_envs=num_envs,
+                    backend=device,
+                )
+                minutes = (time.perf_counter() - start) / 60
+                row = results["tasks"][self.task]
+                rows.append(
+                    dict(
+                        policy=policy,
+                        matcher=matcher,
+                        device=device,
+                        workers=self.workers,
                         num_envs=num_envs,
-                        backend=device,
+                        episodes=row["episodes"],
+                        episodes_per_minute=row["episodes"] / minutes,
+                        seconds_per_decision=row["seconds_per_decision"],
+                        perception_per_decision=row["perception_per_decision"],
+                        success_mean=row["success_mean"],
                     )
-                    minutes = (time.perf_counter() - start) / 60
-                    row = results["tasks"][self.task]
-                    rows.append(
-                        dict(
-                            policy=policy,
-                            device=device,
-                            workers=self.workers,
-                            num_envs=num_envs,
-                            episodes=row["episodes"],
-                            episodes_per_minute=row["episodes"] / minutes,
-                            seconds_per_decision=row["seconds_per_decision"],
-                            perception_per_decision=row["perception_per_decision"],
-                            success_mean=row["success_mean"],
-                        )
-                    )
+                )
         report = dict(task=self.task, rows=rows)
         if not torch.cuda.is_available():
             report["cuda"] = "skipped: no CUDA device (the batched physx_cuda rows need one)"
@@ -523,8 +527,9 @@ class EvalBench:
             for r in rows:
                 split = (r["seconds_per_decision"] or {}) | (r["perception_per_decision"] or {})
                 parts = "  ".join(f"{k} {v:.3f}" for k, v in split.items())
+                name = r["policy"] + (f"-{r['matcher']}" if r["matcher"] else "")
                 print(
-                    f"{r['policy']:9s} {r['device']:4s} x{r['num_envs']:<3d} {r['episodes_per_minute']:6.2f} "
+                    f"{name:22s} {r['device']:4s} x{r['num_envs']:<3d} {r['episodes_per_minute']:6.2f} "
                     f"episodes/min  s/decision: {parts}"
                 )
             if "cuda" in report:

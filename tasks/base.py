@@ -16,7 +16,7 @@ Cameras (RLBench's exact static poses are not known; these views cover the works
 from __future__ import annotations
 
 import fnmatch
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -132,6 +132,17 @@ class ManiLongEnv(BaseEnv):
     def symmetry_of(cls, name: str) -> int | None:
         """The order of ``name``'s symmetry about the vertical (0: any turn), None when it has none."""
         return next((order for pattern, order in cls.symmetries.items() if fnmatch.fnmatchcase(name, pattern)), None)
+
+    interchangeable: ClassVar[tuple[str, ...]] = ()
+    """fnmatch patterns of objects that the success conditions do not tell apart (StackBlocks' four target cubes:
+    any four stacked will do). ``manilong diagnose`` counts a pose relative to another object of the same pattern
+    that has not moved yet as good as the oracle's relative to its own."""
+
+    @classmethod
+    def interchangeable_with(cls, name: str, names: Iterable[str]) -> list[str]:
+        """The objects among ``names`` that ``name`` may be exchanged for (``interchangeable``), itself excluded."""
+        pattern = next((p for p in cls.interchangeable if fnmatch.fnmatchcase(name, p)), None)
+        return [] if pattern is None else [n for n in names if n != name and fnmatch.fnmatchcase(n, pattern)]
 
     task_state_tensors: ClassVar[tuple[str, ...]] = ()
     """per-env tensor attributes, (num_envs, ...), that ``evaluate`` reads besides the simulator's state and the

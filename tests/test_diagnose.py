@@ -11,6 +11,7 @@ from manilong_ms.eval.diagnose import (
     Shadowed,
     _plot,
     diagnose,
+    exchanged_references,
     pose_error,
     render_diagnosis,
     summarize_decisions,
@@ -60,6 +61,30 @@ def test_a_pose_off_by_a_turn_of_a_symmetric_object_is_no_error():
     assert cm < 0.5 and deg == pytest.approx(5.0, abs=1e-3)
     assert symmetric_pose_error(turned, reference, False, center, order=0) == pytest.approx((0.0, 0.0), abs=1e-4)
     assert symmetric_pose_error(turned, reference, False, center, order=2)[1] > 80.0, "a half turn is not 95 degrees"
+
+
+def test_a_grasp_of_an_interchangeable_object_not_yet_used_is_no_error():
+    """StackBlocks: any target cube will do, so grasping another unused one is as good as the oracle's; not one
+    already moved (stacked), nor a distractor, nor when the oracle's cube itself has moved (it is in the hand)."""
+    from manilong_ms.tasks.registry import TASKS
+
+    task = TASKS["ManiLong-StackBlocks-v1"]
+
+    def at(x, y, yaw=0.0):
+        return np.array([x, y, 0.025, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+    start = dict(target_cube_0=at(0.1, 0.0), target_cube_1=at(-0.1, 0.2, 0.4), distractor_cube_0=at(0.0, -0.2))
+    grasp = yaw_shift(torch.tensor([0.0]).double(), torch.tensor([[0.1, 0.0]]).double())[0].numpy()
+    grasp[2, 3] = 0.03
+    refs = dict((o, r) for r, o in exchanged_references(grasp, "target_cube_0", start, start, task))
+    assert set(refs) == {"target_cube_0", "target_cube_1"}
+    np.testing.assert_allclose(refs["target_cube_1"][:3, 3], [-0.1, 0.2, 0.03], atol=1e-9)
+    assert pose_error(refs["target_cube_1"], grasp, False)[1] == pytest.approx(np.degrees(0.4), abs=1e-6)
+    stacked = dict(start, target_cube_1=at(0.3, 0.0))
+    assert [o for _, o in exchanged_references(grasp, "target_cube_0", stacked, start, task)] == ["target_cube_0"]
+    held = dict(start, target_cube_0=at(0.1, 0.0) + [0, 0, 0.1, 0, 0, 0, 0])
+    assert [o for _, o in exchanged_references(grasp, "target_cube_0", held, start, task)] == ["target_cube_0"]
+    assert TASKS["ManiLong-StackCups-v1"].interchangeable_with("cup_1", start | dict(cup_2=at(0, 0))) == []
 
 
 def test_the_summary_separates_routing_from_matching(tmp_path):

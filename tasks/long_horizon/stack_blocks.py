@@ -52,6 +52,7 @@ class StackBlocksEnv(ManiLongEnv):
     in_slice = True
     variation_names = COLOR_NAMES
     symmetries = {"*_cube_*": 4, "target_pad": 4}
+    interchangeable = ("target_cube_*",)
 
     def _load_task(self, options: dict):
         self.pad = build_pad(self.scene, "target_pad", PAD_HALF, (0.1, 0.7, 0.2))
