@@ -19,6 +19,7 @@ from __future__ import annotations
 import itertools
 import json
 import multiprocessing as mp
+import os
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -118,7 +119,7 @@ def episode_runner(make_policy: Callable[[], object], workers: int, policy=None)
         max_workers=workers,
         mp_context=mp.get_context("spawn"),
         initializer=_init_worker,
-        initargs=(make_policy, max(1, 2 // workers)),
+        initargs=(make_policy, max(1, (os.cpu_count() or 1) // workers)),
     )
 
     def run(fn, jobs, desc=None):

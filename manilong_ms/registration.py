@@ -19,7 +19,9 @@ clustering and ICP.
    the best colour fitness) are kept: a cube like the target's but of another colour is a worse fit. Colour
    only breaks ties, as a task may give its other objects new colours in every layout (StackCups' cups 1 and 3).
    Of what is left, the one that moves the region least wins (its translation plus ``turn_cost`` metres per
-   radian).
+   radian): least from the demo, or, given a ``prior`` (the policy passes the previous decision's motion when
+   this decision imitates the next demo frame: the same interaction goes on), least from where the prior puts
+   it, so that among same-shape objects the one the interaction started on stays chosen.
 """
 
 from __future__ import annotations
@@ -116,10 +118,14 @@ def four_dof(T: np.ndarray, pivot: np.ndarray) -> np.ndarray:
     return yaw_about(yaw, pivot, T[:3, :3] @ pivot + T[:3, 3])
 
 
-def motion_cost(T: np.ndarray, pivot: np.ndarray, turn_cost: float) -> float:
-    """How far ``T`` moves the region: its centroid's translation plus ``turn_cost`` metres per radian of turn."""
-    angle = math.acos(float(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0)))
-    return float(np.linalg.norm(T[:3, :3] @ pivot + T[:3, 3] - pivot)) + turn_cost * angle
+def motion_cost(T: np.ndarray, pivot: np.ndarray, turn_cost: float, prior: np.ndarray | None = None) -> float:
+    """How far ``T`` moves the region from where ``prior`` (default: no motion) puts it: its centroid's
+    translation plus ``turn_cost`` metres per radian of turn."""
+    prior = np.eye(4) if prior is None else prior
+    relative = T[:3, :3] @ prior[:3, :3].T
+    angle = math.acos(float(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0)))
+    moved, expected = T[:3, :3] @ pivot + T[:3, 3], prior[:3, :3] @ pivot + prior[:3, 3]
+    return float(np.linalg.norm(moved - expected)) + turn_cost * angle
 
 
 def _icp(source, target, T: np.ndarray, distance: float, pivot: np.ndarray) -> np.ndarray:
@@ -167,11 +173,14 @@ def register_region(
     region_rgb: np.ndarray | None = None,
     demo_rgb: np.ndarray | None = None,
     live_rgb: np.ndarray | None = None,
+    prior: np.ndarray | None = None,
 ) -> RegionRegistration:
     """Registers the region (its points in the demo frame, ``region_xyz`` (n, 3)) onto the live cloud
     (``live_xyz`` (m, 3)), its context taken from the demo frame's whole cloud ``demo_xyz``; with the clouds'
     colours (uint8 RGB, all three or none), inliers must also match in colour. ``places``: where to look for the
-    region's centroid (default: where it was in the demo, and every live segment that could hold it)."""
+    region's centroid (default: where it was in the demo, and every live segment that could hold it). ``prior``:
+    the motion expected (the previous decision's, when it imitated the demo frame before this one): where it puts
+    the region is one more place, and ties go to the least motion from it instead of from the demo."""
     if len(region_xyz) == 0 or len(live_xyz) == 0:
         raise ValueError(f"registration needs points: the region has {len(region_xyz)}, the live cloud {len(live_xyz)}")
     colored = region_rgb is not None and demo_rgb is not None and live_rgb is not None
@@ -189,6 +198,12 @@ def register_region(
     live = _Live(_cloud(live_xyz, cfg.voxel, live_rgb if colored else None), cfg)
     if places is None:
         places = [pivot, *candidate_places(live.pcd, region, cfg)]
+    if prior is not None:
+        places = [prior[:3, :3] @ pivot + prior[:3, 3], *places]
+
+    def cost(T: np.ndarray) -> float:
+        return motion_cost(T, pivot, cfg.turn_cost, prior)
+
     coarse = []  # per place, of its turns: the best fits of the context, the least motion of those
     for place in places:
         fits = []
@@ -197,9 +212,7 @@ def register_region(
             T = _icp(context, live.pcd, start, cfg.coarse_distance, pivot)
             fits.append((live.fitness(context, T)[0], T))
         top = max(f[0] for f in fits)
-        coarse.append(
-            min((f for f in fits if f[0] >= top - cfg.tie), key=lambda f: motion_cost(f[1], pivot, cfg.turn_cost))
-        )
+        coarse.append(min((f for f in fits if f[0] >= top - cfg.tie), key=lambda f: cost(f[1])))
     best_context = max(h[0] for h in coarse)
     # refined: every place whose context fits about as well as the best, and the best fit
     equals = [h for h in coarse if h[0] >= best_context - cfg.tie]
@@ -212,5 +225,5 @@ def register_region(
     equal = [h for h in hypotheses if h[0] >= best - cfg.tie and h[2]] or [max(hypotheses, key=lambda h: h[0])]
     best_color = max(h[1] for h in equal)  # of equally good fits, those of the region's colour
     equal = [h for h in equal if h[1] >= best_color - cfg.tie]
-    fitness, _, _, rmse, T = min(equal, key=lambda h: motion_cost(h[4], pivot, cfg.turn_cost))
+    fitness, _, _, rmse, T = min(equal, key=lambda h: cost(h[4]))
     return RegionRegistration(transform=T, fitness=fitness, rmse=rmse, candidates=len(places))

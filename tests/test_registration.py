@@ -85,6 +85,24 @@ def test_of_two_identical_objects_the_one_that_moved_least_is_chosen():
     assert cm < 0.5 and deg < 2.0, (cm, deg)
 
 
+def test_with_a_prior_the_identical_object_it_predicts_is_chosen_over_the_least_moved():
+    """StackCups: the cup just grasped is farther from where the demo's was than its twin; the previous decision's
+    motion (the prior) says which one the interaction goes on with."""
+    rng = np.random.default_rng(1)
+    center = np.array([0.0, 0.0, 0.02])
+    region = l_shape(center, rng)
+    pivot = region.mean(0)
+    twin, _ = moved(l_shape(center, rng), 0.1, (0.03, 0.02, 0.0), pivot)
+    grasped, truth = moved(l_shape(center, rng), -0.2, (0.0, 0.25, 0.0), pivot)
+    prior = truth.copy()
+    prior[:3, 3] += [0.01, -0.005, 0.0]  # the previous decision's estimate, a little off
+    live = np.concatenate([twin, grasped])
+    result = register_region(region, region, live, prior=prior)
+    cm, deg = errors(result.transform, truth, pivot)
+    assert cm < 0.5 and deg < 2.0, (cm, deg)
+    assert errors(register_region(region, region, live).transform, truth, pivot)[0] > 10.0, "without it: the twin"
+
+
 def test_a_symmetric_object_takes_the_least_turn_that_fits():
     """A square block turned by 100 degrees fits equally at 10 degrees: that one is chosen."""
     rng = np.random.default_rng(2)

@@ -81,3 +81,19 @@ def test_a_grasp_that_closed_on_nothing_goes_back_to_the_approach(policy):
     approach = policy.approach_before(closing)
     assert approach < closing and bool(policy.demo["collision"][approach])
     assert int(missed.argmax()) == approach and torch.isinf(missed).sum() == len(missed) - 1
+
+
+def test_registration_carries_the_motion_on_only_within_one_interaction(policy):
+    """The previous decision's motion is the registration's prior for the next demo frame, unless that frame
+    starts a new interaction (pre-contact after post-contact) or is not the next one."""
+    saved = policy.demo["phase"].clone()
+    try:
+        policy.demo["phase"][:4] = torch.tensor([0, 1, 2, 0])  # pre-contact, grasping, post-contact, pre-contact
+        _executed(policy, 0, True)
+        assert policy.continues(1) and not policy.continues(2) and not policy.continues(0)
+        _executed(policy, 1, False)
+        assert policy.continues(2)
+        _executed(policy, 2, True)
+        assert not policy.continues(3), "a new interaction starts"
+    finally:
+        policy.demo["phase"][:] = saved

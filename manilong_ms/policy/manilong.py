@@ -131,6 +131,7 @@ class ManiLongShotPolicy(Policy):
                 clouds = self._clouds(torch.arange(k), self.points["router"]).points
                 self.route_steps = self.router_net.demo_steps(clouds, demo_state)
         self.decision, self.gripper_open, self.last_collision, self.last_step = 0, True, True, -1
+        self.last_registration: RegionRegistration | None = None
 
     def route(self, obs: Observation) -> int | None:
         """The demo frame to imitate at this decision (None: the demo is done)."""
@@ -223,10 +224,20 @@ class ManiLongShotPolicy(Policy):
         if learned is not None:
             pivot = region.mean(0)
             places = [learned[:3, :3] @ pivot + learned[:3, 3]]
+        live_xyz, live_rgb = np.asarray(obs.xyz), np.asarray(obs.rgb)
+        prior = self.last_registration.transform if self.continues(k) and self.last_registration else None
         self.last_registration = register_region(
-            region, demo_xyz, np.asarray(obs.xyz), self.registration, places, region_rgb, demo_rgb, np.asarray(obs.rgb)
+            region, demo_xyz, live_xyz, self.registration, places, region_rgb, demo_rgb, live_rgb, prior
         )
         return self.last_registration
+
+    def continues(self, k: int) -> bool:
+        """Whether demo frame ``k`` goes on with the interaction of the last executed one: it is the next frame and
+        does not start a new interaction (a pre-contact frame after a post-contact one)."""
+        if k != self.last_step + 1 or k == 0:
+            return False
+        pre, post = STAGES.index("pre-contact"), STAGES.index("post-contact")
+        return not (int(self.demo["phase"][k]) == pre and int(self.demo["phase"][k - 1]) == post)
 
     def follow(self, action: Action) -> None:
         """Takes ``action`` as what was executed at this decision: its gripper command and collision flag are the
