@@ -336,7 +336,7 @@ def demo(
     print(f"demonstration: {h5}\nvideo: {mp4 if mp4.exists() else '(not written)'}\npoint cloud: {png}")
     runs = [Path(out) / "eval" / policy for policy in DEMO_POLICIES]
     for policy, run in zip(DEMO_POLICIES, runs, strict=True):
-        evaluate(policy, run, Path(out), tasks=[task], seeds=1, trials=trials, workers=workers, videos=1)
+        evaluate(EvalConfig(policy, run, Path(out), tasks=[task], seeds=1, trials=trials, workers=workers, videos=1))
     render(runs, Path(out) / "eval")
     print(f"\nWhat to expect against what happened ({task}, {trials} new layouts):")
     for policy, run in zip(DEMO_POLICIES, runs, strict=True):

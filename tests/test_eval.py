@@ -150,6 +150,24 @@ def test_the_evaluation_arguments_are_one_dataclass_stored_verbatim_in_run_json(
         claim_folder(cfg.out, dict(policy=cfg.policy, config=learned.policy_config(), budget=0), learned.as_json())
 
 
+@pytest.mark.slow
+def test_the_demo_evaluates_each_of_its_policies_and_says_what_to_expect(oneshot_data, tmp_path, capsys):
+    """``make demo`` on one layout of a short-horizon task (its demonstration already recorded)."""
+    import shutil
+
+    from manilong_ms.cli import DEMO_POLICIES, demo
+
+    out = tmp_path / "demo"
+    shutil.copytree(oneshot_data(TASK), out)
+    demo(out=out, task=TASK, trials=1)
+    printed = capsys.readouterr().out
+    for policy in DEMO_POLICIES:
+        run = json.loads((out / "eval" / policy / "run.json").read_text())
+        assert run["policy"] == policy and run["arguments"]["trials"] == 1 and run["arguments"]["tasks"] == [TASK]
+        assert f"  {policy} " in printed and "expected" in printed
+    assert (out / "eval" / "report.md").exists() and "report:" in printed
+
+
 @pytest.fixture(scope="module")
 def variation_data(tmp_path_factory):
     out = tmp_path_factory.mktemp("variations")
