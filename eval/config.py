@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 from manilong_ms.eval.rollout import Protocol
-from manilong_ms.policy import POLICIES, Estimator, PolicyOptions
+from manilong_ms.policy import DEFAULT_ESTIMATOR, POLICIES, Estimator, PolicyOptions
 from manilong_ms.usage import AtLeast, Exists, Output, Task
 
 Suite = Literal["sh", "lh", "lh-1", "lh-2", "lh-3", "slice", "all"]
@@ -48,7 +48,7 @@ class EvalConfig:
     """use the positioning network for post-contact regions (--no-positioning: the paper's ablation)"""
     decompose: Literal["rules", "vlm"] = "rules"
     """how the demo is split into phases: 'rules' or 'vlm' (the paper's VLM ablation)"""
-    matcher: Estimator = "learned"
+    matcher: Estimator = DEFAULT_ESTIMATOR
     """ManiLong-Shot's pose estimator: 'learned' (the paper's matcher and weighted Procrustes), 'registration'
     (geometric registration of the region) or 'hybrid' (registration where the learned matcher puts the region)"""
     videos: Annotated[int, AtLeast(0)] = 1

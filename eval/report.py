@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from manilong_ms.cache import atomic_write_text
+from manilong_ms.policy.base import DEFAULT_ESTIMATOR
 from manilong_ms.tasks.registry import PAPER_MODELS, get_task, paper_table, short_name
 
 
@@ -120,8 +121,9 @@ def _label(results: dict) -> str:
     name, config = results["policy"], results.get("config", {})
     if name == "manilong":
         name += "-no-positioning" * (config.get("positioning") is False) + "-vlm" * (config.get("decompose") == "vlm")
-        if config.get("matcher", "learned") != "learned":
-            name += f"-{config['matcher']}"
+        matcher = config.get("matcher", DEFAULT_ESTIMATOR)
+        if matcher != DEFAULT_ESTIMATOR:
+            name += f"-{matcher}"
     return f"{name} (privileged)" if results.get("privileged") else name
 
 

@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 import manilong_ms
 from manilong_ms.cache import atomic_write_text
-from manilong_ms.policy import POLICIES, Estimator
+from manilong_ms.policy import DEFAULT_ESTIMATOR, POLICIES, Estimator
 from manilong_ms.usage import AtLeast, Exists, Task
 from manilong_ms.video import FrameRecorder, header, outcome_text
 
@@ -465,7 +465,7 @@ class EvalBench:
     """lockstep batch sizes timed on physx_cuda (only with CUDA)"""
     budget: Annotated[int, AtLeast(0)] = 0
     """decisions per episode (0: the task's)"""
-    matcher: tuple[Estimator, ...] = ("learned",)
+    matcher: tuple[Estimator, ...] = (DEFAULT_ESTIMATOR,)
     """ManiLong-Shot's pose estimators (see ``manilong eval --matcher``), each timed in this run as its own row
     (the other policies have none)"""
     json: bool = False

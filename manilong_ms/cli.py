@@ -21,7 +21,7 @@ from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
 from manilong_ms.eval.config import EvalConfig, Suite
 from manilong_ms.eval.model_bench import ModelsBench
 from manilong_ms.eval.rollout import EvalBench
-from manilong_ms.policy import Estimator
+from manilong_ms.policy import DEFAULT_ESTIMATOR, Estimator
 from manilong_ms.train.config import NETWORKS, TrainConfig
 from manilong_ms.usage import AtLeast, Exists, Output, Task, UsageError, checked, one_line_parse_errors
 
@@ -521,7 +521,7 @@ def diagnose(
     budget: Annotated[int, AtLeast(0)] = 0,
     checkpoint: Annotated[Path | None, Exists("dir")] = None,
     positioning: bool = True,
-    matcher: Estimator = "learned",
+    matcher: Estimator = DEFAULT_ESTIMATOR,
     true_regions: bool = False,
     workers: Annotated[int, AtLeast(0)] = 1,
 ) -> None:

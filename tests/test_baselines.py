@@ -56,8 +56,9 @@ def test_the_registry_is_the_one_list_of_policies():
     assert PRIVILEGED == ("oracle",)
     with pytest.raises(ValueError, match="'replay' is already registered"):
         register_policy(type("Again", (ReplayPolicy,), {"name": "replay"}))
-    make = policy_factory("manilong", PolicyOptions(positioning=False, estimator="registration"))
-    assert make.keywords == dict(positioning=False, decompose="rules", estimator="registration")
+    make = policy_factory("manilong", PolicyOptions(positioning=False, estimator="learned"))
+    assert make.keywords == dict(positioning=False, decompose="rules", estimator="learned")
+    assert PolicyOptions().estimator == "registration", "ManiLong-Shot registers its regions unless told otherwise"
     with pytest.raises(TypeError, match="privileged"):
         OraclePolicy().act(None)
 
@@ -190,6 +191,7 @@ def test_imop_steps_through_the_keyframes_in_order_and_then_stops(demos):
     env, planner = env_and_planner(DRAWER, video=False)
     imop = ImopPolicy()
     assert imop.name == "imop" and not hasattr(imop, "router_net") and not imop.positioning
+    assert imop.estimator == "learned", "the IMOP recipe matches with the learned matcher"
     imop.reset(demo)
     env.reset(seed=5, options=demo.reset_options)
     obs, _ = env.unwrapped.observe()

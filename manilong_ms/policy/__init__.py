@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Literal
 
-from manilong_ms.policy.base import POLICY_CLASSES, Action, Policy, PolicyOptions, register_policy
+from manilong_ms.policy.base import (
+    DEFAULT_ESTIMATOR,
+    ESTIMATORS,
+    POLICY_CLASSES,
+    Action,
+    Estimator,
+    Policy,
+    PolicyOptions,
+    register_policy,
+)
 
-Estimator = Literal["learned", "registration", "hybrid"]
-ESTIMATORS: tuple[str, ...] = Estimator.__args__
-"""pose estimators (``--matcher``): how a routed region is found in the live cloud: the learned matcher and
-weighted Procrustes (the paper's), geometric registration (``manilong_ms.registration``), or registration started
-where the learned matcher puts the region"""
-
+# isort: split
 # the policies register themselves (``register_policy``) as their modules are imported, in this order
-from manilong_ms.policy import manilong, imop, replay, oracle  # noqa: E402, F401, I001
+from manilong_ms.policy import manilong, imop, replay, oracle  # noqa: F401, I001
 
 POLICIES: tuple[str, ...] = tuple(POLICY_CLASSES)
 PRIVILEGED: tuple[str, ...] = tuple(name for name, cls in POLICY_CLASSES.items() if cls.privileged)
@@ -30,6 +33,7 @@ def policy_factory(policy: str, options: PolicyOptions | None = None) -> Callabl
 
 
 __all__ = [
+    "DEFAULT_ESTIMATOR",
     "ESTIMATORS",
     "POLICIES",
     "PRIVILEGED",

@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
+from typing import Literal
 
 import numpy as np
 import torch
@@ -34,6 +35,15 @@ class Action:
     """the demo decision frame the action was derived from (diagnostics)"""
 
 
+Estimator = Literal["learned", "registration", "hybrid"]
+ESTIMATORS: tuple[str, ...] = Estimator.__args__
+"""pose estimators (``--matcher``): how a routed region is found in the live cloud: the learned matcher and
+weighted Procrustes (the paper's), geometric registration (``manilong_ms.registration``), or registration started
+where the learned matcher puts the region"""
+DEFAULT_ESTIMATOR: Estimator = "registration"
+"""ManiLong-Shot's estimator unless ``--matcher`` says otherwise: on the unseen long-horizon tasks it puts far more
+decisions within tolerance than the learned matcher (results/README.md, the diagnosis)"""
+
 PERCEPTION = ("region", "demo-routing", "routing", "matching", "procrustes", "registration")
 """the parts of a learned policy's perception that ``Policy.perception`` times"""
 IN_RESET = ("region", "demo-routing")
@@ -50,7 +60,7 @@ class PolicyOptions:
     """a folder holding region/, matcher/ and router/ runs (None: the committed tiny models)"""
     positioning: bool = True
     decompose: str = "rules"
-    estimator: str = "learned"
+    estimator: str = DEFAULT_ESTIMATOR
 
 
 POLICY_CLASSES: dict[str, type[Policy]] = {}

@@ -41,7 +41,7 @@ class ImopPolicy(ManiLongShotPolicy):
     routes = False
 
     def __init__(self, region: Path | None = None, matcher: Path | None = None, device: str = "cpu"):
-        super().__init__(region, matcher, positioning=False, device=device)
+        super().__init__(region, matcher, positioning=False, device=device, estimator="learned")  # IMOP's matcher
         self.name = "imop"
 
     @classmethod

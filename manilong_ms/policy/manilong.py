@@ -29,10 +29,12 @@ from manilong_ms.demos import Demo
 from manilong_ms.frames import demo_signals, frame_clouds, previous_collision
 from manilong_ms.models.routing import robot_state
 from manilong_ms.observation import Observation, Segmentation
-from manilong_ms.policy import ESTIMATORS, Estimator
 from manilong_ms.policy.base import (
+    DEFAULT_ESTIMATOR,
+    ESTIMATORS,
     PERCEPTION,
     Action,
+    Estimator,
     Policy,
     PolicyOptions,
     demo_table,
@@ -71,7 +73,7 @@ class ManiLongShotPolicy(Policy):
         decompose: Literal["rules", "vlm"] = "rules",
         vlm: VLMConfig | None = None,
         device: str = "cpu",
-        estimator: Estimator = "learned",
+        estimator: Estimator = DEFAULT_ESTIMATOR,
         registration: RegistrationConfig | None = None,
     ):
         if estimator not in ESTIMATORS:
@@ -89,7 +91,7 @@ class ManiLongShotPolicy(Policy):
             self.name += "-no-positioning"
         if decompose == "vlm":
             self.name += "-vlm"
-        if estimator != "learned":
+        if estimator != DEFAULT_ESTIMATOR:
             self.name += f"-{estimator}"
 
     @contextmanager
