@@ -13,7 +13,8 @@ RESULTS = Path(manilong_ms.__file__).resolve().parents[1] / "results"
 """the stored evaluation runs of a source checkout (absent from an installed wheel)"""
 
 WHY = dict(
-    manilong="the committed tiny CPU-trained networks are not expected to solve unseen long-horizon tasks",
+    manilong="geometric registration of the tiny CPU-trained region network's regions: some drawer layouts, not the "
+    "stacking tasks",
     imop="the IMOP recipe with the same tiny networks",
     replay="the demonstration's poses open loop: a floor, they miss on a new layout",
     oracle="privileged ground-truth perception: the ceiling of planning and execution",
