@@ -37,7 +37,7 @@ from manilong_ms.eval.rollout import (
     episode_runner,
     finished,
 )
-from manilong_ms.geometry import pose_matrix, yaw_about
+from manilong_ms.geometry import pose_array_matrix, yaw_about
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
@@ -83,10 +83,10 @@ def exchanged_references(
     out = [(reference, obj)]
     if np.linalg.norm(poses[obj][:3] - start[obj][:3]) > UNMOVED_WITHIN:
         return out
-    own = pose_matrix(torch.from_numpy(poses[obj]).double()).numpy()
+    own = pose_array_matrix(poses[obj])
     for other in task.interchangeable_with(obj, poses):
         if np.linalg.norm(poses[other][:3] - start[other][:3]) <= UNMOVED_WITHIN:
-            moved = pose_matrix(torch.from_numpy(poses[other]).double()).numpy() @ np.linalg.inv(own)
+            moved = pose_array_matrix(poses[other]) @ np.linalg.inv(own)
             out.append((moved @ reference, other))
     return out
 

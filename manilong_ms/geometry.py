@@ -182,6 +182,11 @@ def pose_matrix(pose7: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def pose_array_matrix(pose7: np.ndarray) -> np.ndarray:
+    """``pose_matrix`` of numpy poses (..., 7), in float64."""
+    return pose_matrix(torch.from_numpy(np.asarray(pose7, dtype=np.float64))).numpy()
+
+
 def yaw_shift(yaw: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
     """Rigid transforms (B, 4, 4): rotation by ``yaw`` (B,) radians about the world z axis, then an xy ``shift``
     (B, 2)."""

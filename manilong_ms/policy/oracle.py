@@ -31,8 +31,8 @@ import torch
 from manilong_ms.demos import Demo, DemoError
 from manilong_ms.geometry import (
     mutual_nearest,
+    pose_array_matrix,
     pose_from_correspondence,
-    pose_matrix,
     poses_near,
     transform_points,
 )
@@ -44,10 +44,6 @@ STATIC_CLASSES = ("background", "table", "ground", "robot")
 RADIUS = 0.01
 """m: ground-truth correspondences are mutual nearest neighbours closer than this after the true object motion"""
 MIN_PAIRS = 8
-
-
-def _matrix(pose7: np.ndarray) -> np.ndarray:
-    return pose_matrix(torch.from_numpy(np.asarray(pose7, dtype=np.float64))).numpy()
 
 
 @register_policy
@@ -129,15 +125,15 @@ class OraclePolicy(Policy):
         pose, reference = self._region_pose(k, target, obs, seg)
         frame = self.demo.decisions[k]
         for name in held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"]):
-            demo_grasp = np.linalg.inv(self.table["tcp"][k].double().numpy()) @ _matrix(frame["poses"][name])
-            live_grasp = np.linalg.inv(obs.tcp_pose) @ _matrix(seg.poses[name])
+            demo_grasp = np.linalg.inv(self.table["tcp"][k].double().numpy()) @ pose_array_matrix(frame["poses"][name])
+            live_grasp = np.linalg.inv(obs.tcp_pose) @ pose_array_matrix(seg.poses[name])
             pose = pose @ demo_grasp @ np.linalg.inv(live_grasp)
         return pose, reference
 
     def _region_pose(self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation) -> tuple[np.ndarray, str]:
         frame = self.demo.decisions[k]
         name = self.region(k, set(seg.poses))
-        motion = _matrix(seg.poses[name]) @ np.linalg.inv(_matrix(frame["poses"][name]))
+        motion = pose_array_matrix(seg.poses[name]) @ np.linalg.inv(pose_array_matrix(frame["poses"][name]))
         demo_ids = [i for i, (n, _) in self.demo.id_map.items() if n == name]
         live_ids = [i for i, (n, _) in seg.id_map.items() if n == name]
         src = torch.from_numpy(frame["xyz"][np.isin(frame["seg"], demo_ids)].astype(np.float64))
