@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import json
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Annotated, Literal
 
 import gymnasium as gym
+import mani_skill.envs  # noqa: F401  (registers PickCube-v1, the reference task)
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from manilong_ms.datasets import env_and_planner, generate_episode
+from manilong_ms.tasks.registry import TASKS
 from manilong_ms.usage import AtLeast, Task
 
 REFERENCE_TASK = "PickCube-v1"
@@ -52,10 +57,6 @@ def _median(values: list[float]) -> float:
 
 
 def _make(task: str, **kwargs) -> gym.Env:
-    import mani_skill.envs  # noqa: F401
-
-    import manilong_ms.tasks  # noqa: F401
-
     return gym.make(task, control_mode="pd_joint_delta_pos", reward_mode="sparse", **kwargs)
 
 
@@ -77,9 +78,7 @@ class SimBench:
     """print the report as JSON"""
 
     def run(self) -> dict:
-        import manilong_ms.tasks as registry
-
-        task_ids = self.tasks or sorted(registry.TASKS)
+        task_ids = self.tasks or sorted(TASKS)
         ref_env = _make(REFERENCE_TASK, obs_mode="state_dict", sim_backend=self.sim_backend)
         ref_pc_env = _make(REFERENCE_TASK, obs_mode="pointcloud", sim_backend=self.sim_backend)
         ref_pc_env.reset(seed=0)
@@ -158,10 +157,8 @@ class GpuBench:
             report = dict(skipped="no CUDA device: the GPU check needs physx_cuda")
             print(json.dumps(report))
             return report
-        import manilong_ms.tasks as registry
-
         rows = []
-        for task in [REFERENCE_TASK, *sorted(registry.TASKS)]:
+        for task in [REFERENCE_TASK, *sorted(TASKS)]:
             env = _make(task, num_envs=self.num_envs, sim_backend="physx_cuda", obs_mode="state_dict")
             sps = _steps_per_second(env, self.steps)
             row = dict(
@@ -194,14 +191,9 @@ class GenerateBench:
     """print the report as JSON"""
 
     def run(self) -> dict:
-        import tempfile
-        from pathlib import Path
-
-        import manilong_ms.tasks as registry
-        from manilong_ms.datasets import env_and_planner, generate_episode
 
         rows = []
-        for task in self.tasks or sorted(registry.TASKS):
+        for task in self.tasks or sorted(TASKS):
             env_and_planner(task, video=False)  # build the env outside the timing
             row = dict(task=task)
             for label, pcs in (("with_point_clouds", True), ("without_point_clouds", False)):

@@ -8,8 +8,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Literal
 
-from manilong_ms.eval.rollout import Protocol
-from manilong_ms.policy import DEFAULT_ESTIMATOR, POLICIES, Estimator, PolicyOptions
+from manilong_ms.eval.evaluate import Demos, EvalRun
+from manilong_ms.eval.protocol import Protocol
+from manilong_ms.policy import DEFAULT_ESTIMATOR, POLICIES, Estimator, PolicyOptions, policy_factory
 from manilong_ms.usage import AtLeast, Exists, Output, Task
 
 Suite = Literal["sh", "lh", "lh-1", "lh-2", "lh-3", "slice", "all"]
@@ -81,3 +82,19 @@ class EvalConfig:
     def as_json(self) -> dict:
         """Every argument, JSON-safe (paths as strings): ``run.json``'s ``arguments``."""
         return json.loads(json.dumps(asdict(self), default=str))
+
+    def eval_run(self, demos: Demos) -> EvalRun:
+        """The run these arguments ask for, imitating ``demos``."""
+        return EvalRun(
+            self.policy,
+            policy_factory(self.policy, self.policy_options()),
+            demos,
+            self.out,
+            self.protocol(),
+            self.policy_config(),
+            self.workers,
+            self.num_envs,
+            self.backend,
+            self.wandb_mode,
+            self.as_json(),
+        )

@@ -27,77 +27,16 @@ import torch
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.decompose import STAGES
 from manilong_ms.demos import Demo, load_demo
-from manilong_ms.eval.batched import HALF_TURN
-from manilong_ms.eval.rollout import (
-    _WORKER,
-    Protocol,
-    _episode_job,
-    check_policy,
-    claim_folder,
-    episode_runner,
-    finished,
-)
-from manilong_ms.geometry import pose_array_matrix, yaw_about
+from manilong_ms.eval.pose_errors import TOLERANCE, exchanged_references, pose_error, symmetric_pose_error
+from manilong_ms.eval.protocol import Protocol
+from manilong_ms.eval.run_folder import check_policy, claim_folder, finished
+from manilong_ms.eval.workers import Worker, episode_job, episode_runner
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
 from manilong_ms.policy.oracle import OraclePolicy
 from manilong_ms.tasks.registry import TASKS, short_name
-
-TOLERANCE = (2.0, 10.0)
-"""cm, degrees: a pose this close to the oracle's counts as usable in the summary"""
-
-
-def turned_about(pose: np.ndarray, center: np.ndarray, yaw: float) -> np.ndarray:
-    """``pose`` turned by ``yaw`` about the vertical through ``center``."""
-    return yaw_about(yaw, center, center) @ pose
-
-
-def symmetric_pose_error(
-    pose: np.ndarray, reference: np.ndarray, symmetric: bool, center: np.ndarray, order: int
-) -> tuple[float, float]:
-    """``pose_error`` with the region's object symmetric about the vertical through ``center`` (``order`` 0: any
-    turn, else every 2 pi / order): the least error over ``pose`` turned by those turns, as a pose relative to a
-    turned copy of the object is as good (in cm + deg / 5, so 2 cm weigh as much as 10 degrees)."""
-    if order == 0:
-        relative = reference[:3, :3] @ pose[:3, :3].T
-        best = np.arctan2(relative[1, 0] - relative[0, 1], relative[0, 0] + relative[1, 1])
-        turns = [best, best + np.pi]
-    else:
-        turns = [2 * np.pi * i / order for i in range(order)]
-    errors = [pose_error(turned_about(pose, center, t), reference, symmetric) for t in turns]
-    return min(errors, key=lambda e: e[0] + e[1] / 5)
-
-
-UNMOVED_WITHIN = 0.01
-"""m: an object this near to where it was at the episode's first decision has not been used yet"""
-
-
-def exchanged_references(
-    reference: np.ndarray, obj: str, poses: dict[str, np.ndarray], start: dict[str, np.ndarray], task
-) -> list[tuple[np.ndarray, str]]:
-    """The oracle's pose ``reference`` relative to ``obj``, and the same pose relative to each object the task
-    declares interchangeable with it (``interchangeable``), as (pose, object) pairs; only while ``obj`` and the
-    other have not moved since ``start`` (their positions at the first decision): a cube already stacked, or the
-    one in the hand, is not another choice."""
-    out = [(reference, obj)]
-    if np.linalg.norm(poses[obj][:3] - start[obj][:3]) > UNMOVED_WITHIN:
-        return out
-    own = pose_array_matrix(poses[obj])
-    for other in task.interchangeable_with(obj, poses):
-        if np.linalg.norm(poses[other][:3] - start[other][:3]) <= UNMOVED_WITHIN:
-            moved = pose_array_matrix(poses[other]) @ np.linalg.inv(own)
-            out.append((moved @ reference, other))
-    return out
-
-
-def pose_error(pose: np.ndarray, reference: np.ndarray, symmetric: bool) -> tuple[float, float]:
-    """(cm, degrees) between two (4, 4) TCP poses; ``symmetric``: ``pose``'s half turn about its approach axis
-    is the same pose (an open gripper)."""
-    cm = 100.0 * float(np.linalg.norm(pose[:3, 3] - reference[:3, 3]))
-    candidates = [pose, pose @ HALF_TURN] if symmetric else [pose]
-    cos = [(np.trace(c[:3, :3].T @ reference[:3, :3]) - 1) / 2 for c in candidates]
-    return cm, float(np.degrees(np.arccos(np.clip(max(cos), -1.0, 1.0))))
+from manilong_ms.visualize import plt
 
 
 class Shadowed(Policy):
@@ -185,11 +124,11 @@ def _shadowed(make_policy: Callable[[], ManiLongShotPolicy], true_regions: bool)
     return Shadowed(make_policy(), true_regions)
 
 
-def _diagnose_job(task: str, demo_path: str, seed: int, trial: int, protocol: Protocol) -> dict:
-    """One shadowed episode in a worker (``rollout._episode_job`` with the worker's ``Shadowed`` policy): its
-    record, with the shadow's decisions."""
-    row = _episode_job(task, demo_path, seed, trial, protocol, None)
-    return dict(row, decisions_shadowed=_WORKER["policy"].decisions)
+def _diagnose_job(worker: Worker, task: str, demo_path: str, seed: int, trial: int, protocol: Protocol) -> dict:
+    """One shadowed episode (``workers.episode_job`` with the worker's ``Shadowed`` policy): its record, with the
+    shadow's decisions."""
+    row = episode_job(worker, task, demo_path, seed, trial, protocol, None)
+    return dict(row, decisions_shadowed=worker.policy.decisions)
 
 
 def _errors(rows: list[dict]) -> dict:
@@ -313,11 +252,6 @@ def render_diagnosis(diagnosis: dict) -> str:
 
 
 def _plot(rows: list[dict], tasks: list[str], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for task in tasks:
         shadowed = [d for r in rows if r["task"] == task for d in r["decisions_shadowed"]]

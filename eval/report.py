@@ -10,7 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from manilong_ms.cache import atomic_write_text
-from manilong_ms.policy.base import DEFAULT_ESTIMATOR
+from manilong_ms.eval.protocol import DEFAULT_BUDGET
+from manilong_ms.eval.report_plots import plots
+from manilong_ms.eval.run_folder import finished
+from manilong_ms.eval.summary import run_label, summary_of
 from manilong_ms.tasks.registry import PAPER_MODELS, get_task, paper_table, short_name
 
 
@@ -28,27 +31,9 @@ def load_results(run: Path) -> dict:
         raise ReportError(f"{path} is not valid JSON: {err}") from err
 
 
-def summary_of(tasks: dict[str, dict]) -> dict:
-    """The summary of a run's per-task records: SH, LH and per-level means of the success means, and episodes."""
-
-    def mean_of(keep) -> float | None:
-        vals = [t["success_mean"] for t in tasks.values() if keep(t) and t["success_mean"] is not None]
-        return float(np.mean(vals)) if vals else None
-
-    levels = sorted({t["level"] for t in tasks.values()})
-    return dict(
-        sh_mean=mean_of(lambda t: t["level"] == "SH"),
-        lh_mean=mean_of(lambda t: t["level"].startswith("LH")),
-        levels={lv: mean_of(lambda t, lv=lv: t["level"] == lv) for lv in levels},
-        episodes=sum(t["episodes"] for t in tasks.values()),
-    )
-
-
 def protocol_episodes(run: Path, results: dict) -> list[dict]:
     """The rows of ``run/episodes.jsonl`` that ``results`` (the run's results.json) summarizes: a folder may also
     hold those of a larger or another variation's run; none without the file."""
-    from manilong_ms.eval.rollout import finished
-
     p = results["protocol"]
 
     def counted(r: dict) -> bool:
@@ -85,9 +70,9 @@ def merge_runs(results: list[dict]) -> list[dict]:
         into = merged[key]
         twice = sorted(set(into["tasks"]) & set(r["tasks"]))
         if twice:
-            raise ReportError(f"{twice[0]} is in two runs of {_label(r)}: give each task of a policy once")
+            raise ReportError(f"{twice[0]} is in two runs of {run_label(r)}: give each task of a policy once")
         if protocol(into) != protocol(r):
-            raise ReportError(f"two runs of {_label(r)} differ in protocol: {protocol(into)} / {protocol(r)}")
+            raise ReportError(f"two runs of {run_label(r)} differ in protocol: {protocol(into)} / {protocol(r)}")
         into["tasks"].update(r["tasks"])
         if r["simulator"] != into["simulator"]:
             into["simulator"] = f"{into['simulator']} + {r['simulator']}"
@@ -116,21 +101,8 @@ def average_ranks(runs: list[dict], tasks: list[str]) -> list[float]:
     return (ranks / max(len(tasks), 1)).tolist()
 
 
-def _label(results: dict) -> str:
-    """The policy's name, with ManiLong-Shot's ablation flags, and "(privileged)" for the oracle."""
-    name, config = results["policy"], results.get("config", {})
-    if name == "manilong":
-        name += "-no-positioning" * (config.get("positioning") is False) + "-vlm" * (config.get("decompose") == "vlm")
-        matcher = config.get("matcher", DEFAULT_ESTIMATOR)
-        if matcher != DEFAULT_ESTIMATOR:
-            name += f"-{matcher}"
-    return f"{name} (privileged)" if results.get("privileged") else name
-
-
 def protocol_text(protocol: dict, levels: set[str]) -> str:
     """The protocol in words, with the decision budget of each of ``levels`` (SH, LH-1, ...) the tasks have."""
-    from manilong_ms.eval.rollout import DEFAULT_BUDGET
-
     every = protocol.get("all_variations", False)
     if protocol["budget"]:
         budget = str(protocol["budget"])
@@ -144,138 +116,6 @@ def protocol_text(protocol: dict, levels: set[str]) -> str:
         f"{seeds} seed{'s' * (seeds != 1)} × {trials} layout{'s' * (trials != 1)} per task{' and variation' * every}, "
         f"at most {budget} decisions per episode, {demos}"
     )
-
-
-def _success_bars(ax, x: np.ndarray, values: list[float | None], width: float, color: str, errors: list[float]) -> None:
-    """Success bars (%) with their value above them. A 0 is an empty outline stub, so it reads as a measured 0 and
-    not as a missing bar; a missing value (the run has no such task) is a "-" and no bar."""
-    stub = 2.0
-    for xi, value, err in zip(x, values, errors, strict=True):
-        if value is None:
-            ax.text(xi, 1, "-", ha="center", va="bottom", fontsize=7)
-            continue
-        if value == 0:
-            ax.bar(xi, stub, width, fill=False, edgecolor=color, linewidth=1.2)
-        else:
-            ax.bar(xi, value, width, color=color, yerr=err or None, capsize=3)
-        ax.text(xi, max(value, stub) + err + 1, f"{value:.1f}".removesuffix(".0"), ha="center", va="bottom", fontsize=7)
-
-
-def _legend(ax, names: list[str]) -> None:
-    """One colour per column, beside the axes, never over the bars."""
-    from matplotlib.patches import Patch
-
-    handles = [Patch(color=f"C{i}", label=n) for i, n in enumerate(names)]
-    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-
-
-def _pyplot():
-    """pyplot on the file-only backend, imported when a plot is drawn (the tables need no matplotlib)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _success_figure(results: list[dict], tasks: list[str]):
-    """Per-task bars of each column's success (mean over seeds, the std as whiskers), each labelled."""
-
-    plt = _pyplot()
-
-    fig, ax = plt.subplots(figsize=(max(4.5, 1.6 * len(tasks)), 3.4))
-    width = 0.8 / len(results)
-    for i, r in enumerate(results):
-        rows = [r["tasks"].get(t) for t in tasks]
-        means = [None if not row or row["success_mean"] is None else 100 * row["success_mean"] for row in rows]
-        stds = [100 * row["success_std"] if row and row["success_std"] else 0.0 for row in rows]
-        _success_bars(ax, np.arange(len(tasks)) + i * width, means, width, f"C{i}", stds)
-    ax.set_xticks(np.arange(len(tasks)) + width * (len(results) - 1) / 2)
-    ax.set_xticklabels([short_name(t) for t in tasks], rotation=20, ha="right", rotation_mode="anchor")
-    ax.tick_params(labelsize=8)
-    ax.set_ylabel("success (%)")
-    ax.set_ylim(0, 112)  # room for the labels above 100
-    ax.set_yticks(range(0, 101, 20))
-    _legend(ax, [_label(r) for r in results])
-    fig.tight_layout()
-    return fig
-
-
-def _interactions_figure(results: list[dict], tasks: list[str], episodes: list[list[dict]]):
-    """Where the tasks need at least two numbers of interactions, success against that number, one line per
-    column (mean over the tasks of each number); else a histogram of the interactions each episode completed
-    (``episodes``: each column's rows), or None when no column has rows. Returns the figure and its caption."""
-    from matplotlib.ticker import MaxNLocator
-
-    plt = _pyplot()
-
-    needs = sorted({r["tasks"][t]["num_interactions"] for r in results for t in r["tasks"]})
-    if len(needs) >= 2:
-        fig, ax = plt.subplots(figsize=(5.5, 3.4))
-        for i, r in enumerate(results):
-            by_count: dict[int, list[float]] = {}
-            for t in tasks:
-                row = r["tasks"].get(t)
-                if row and row["success_mean"] is not None:
-                    by_count.setdefault(row["num_interactions"], []).append(100 * row["success_mean"])
-            counts = sorted(by_count)
-            ax.plot(counts, [np.mean(by_count[c]) for c in counts], "o-", color=f"C{i}")
-        ax.set_xticks(needs)
-        ax.set_xlabel("interactions the task needs")
-        ax.set_ylabel("success (%)")
-        ax.set_ylim(-5, 105)
-        _legend(ax, [_label(r) for r in results])
-        fig.tight_layout()
-        caption = (
-            "Success against the number of interactions a task needs (%, mean over the tasks that need as many), "
-            "one line per policy"
-        )
-        return fig, caption
-    drawn = [(i, r, rows) for i, (r, rows) in enumerate(zip(results, episodes, strict=True)) if rows]
-    if not drawn:
-        return None
-    (need,) = needs
-    bins = np.arange(need + 1)
-    fig, ax = plt.subplots(figsize=(max(4.5, 1.5 + 0.22 * len(bins) * len(drawn)), 3.4))
-    width = 0.8 / len(drawn)
-    hists = [np.bincount([min(e["interactions"], need) for e in rows], minlength=need + 1) for _, _, rows in drawn]
-    top = max(int(h.max()) for h in hists)
-    for k, ((i, _, _), hist) in enumerate(zip(drawn, hists, strict=True)):
-        bars = ax.bar(bins + k * width, hist, width, color=f"C{i}")
-        ax.bar_label(bars, labels=[str(n) if n else "" for n in hist], fontsize=7)
-    ax.set_xticks(bins + width * (len(drawn) - 1) / 2)
-    ax.set_xticklabels([str(b) for b in bins])
-    ax.tick_params(labelsize=8)
-    ax.set_xlabel(f"interactions completed (of the {need} the task needs)")
-    ax.set_ylabel("episodes")
-    ax.set_ylim(0, 1.15 * top)
-    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-    _legend(ax, [_label(r) for _, r, _ in drawn])
-    fig.tight_layout()
-    caption = (
-        f"Episodes by the interactions they completed, of the {need} every task here needs (each run's "
-        "episodes.jsonl), one bar per policy"
-    )
-    return fig, caption
-
-
-def _plots(results: list[dict], tasks: list[str], episodes: list[list[dict]], out: Path) -> list[tuple[str, str]]:
-    """Writes ``success.png`` and, where it can be drawn, ``interactions.png`` (``_interactions_figure``) to
-    ``out``; returns the (file name, caption) of each written."""
-    plt = _pyplot()
-    fig = _success_figure(results, tasks)
-    fig.savefig(out / "success.png", dpi=120)
-    plt.close(fig)
-    written = [("success.png", "Success per task (%, mean over seeds, the std as whiskers); an empty outline is 0")]
-    drawn = _interactions_figure(results, tasks, episodes)
-    if drawn is None:
-        (out / "interactions.png").unlink(missing_ok=True)  # an earlier report's plot would read as this run's
-        return written
-    fig, caption = drawn
-    fig.savefig(out / "interactions.png", dpi=120)
-    plt.close(fig)
-    return [*written, ("interactions.png", caption)]
 
 
 def _variation_table(results: list[dict], tasks: list[str], names: list[str]) -> list[str]:
@@ -303,7 +143,8 @@ def _variation_table(results: list[dict], tasks: list[str], names: list[str]) ->
 
 
 def render(runs: list[Path], out: Path) -> str:
-    """Writes ``out/report.md`` and its plots (``_plots``) for the given run folders; returns the markdown. Runs of
+    """Writes ``out/report.md`` and its plots (``report_plots.plots``) for the given run folders; returns the
+    markdown. Runs of
     the same policy and configuration are one column (``merge_runs``). Privileged runs (the oracle) are labelled
     so and left out of the average rank."""
     loaded = [(run, load_results(run)) for run in runs]
@@ -313,7 +154,7 @@ def render(runs: list[Path], out: Path) -> str:
         rows.setdefault(_column(r), []).extend(protocol_episodes(run, r))
     tasks = sorted({t for r in results for t in r["tasks"]})
     levels = {r["tasks"][t]["level"] for r in results for t in r["tasks"]}
-    names = [_label(r) for r in results]
+    names = [run_label(r) for r in results]
     ranked = [r for r in results if not r.get("privileged")]
     shared = [t for t in tasks if all(t in r["tasks"] for r in ranked)]  # a rank needs every ranked run's result
     ranks = iter(average_ranks(ranked, shared))
@@ -382,7 +223,7 @@ def render(runs: list[Path], out: Path) -> str:
         + ", ".join(f"{n} {r['summary']['episodes']}" for n, r in zip(names, results, strict=True)),
     ]
     out.mkdir(parents=True, exist_ok=True)
-    for name, caption in _plots(results, tasks, [rows[_column(r)] for r in results], out):
+    for name, caption in plots(results, tasks, [rows[_column(r)] for r in results], out):
         lines += ["", f"{caption}:", "", f"![{name.removesuffix('.png')}]({name})"]
     lines.append("")
     text = "\n".join(lines)

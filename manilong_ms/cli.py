@@ -17,25 +17,41 @@ import torch
 import tyro
 from tqdm import tqdm
 
+from manilong_ms.agents.planner import MotionPlanner
+from manilong_ms.checkpoint import CheckpointError, load_model
+from manilong_ms.datasets import VARIATIONS, Job, Plan, check_dataset, evaluated_tasks, missing_manifest, suite_plan
+from manilong_ms.datasets import generate as generate_dataset
+from manilong_ms.decompose import PhaseError, boundary_scores, decompose_rules
+from manilong_ms.demos import DemoError, episode_name, load_demo, make_demo_env
 from manilong_ms.eval.bench import GenerateBench, GpuBench, SimBench
 from manilong_ms.eval.config import EvalConfig, Suite
+from manilong_ms.eval.diagnose import diagnose as run_diagnosis
+from manilong_ms.eval.diagnose import render_diagnosis
+from manilong_ms.eval.eval_bench import EvalBench
+from manilong_ms.eval.evaluate import evaluate_policy
+from manilong_ms.eval.expected import expectation
 from manilong_ms.eval.model_bench import ModelsBench
-from manilong_ms.eval.rollout import EvalBench
-from manilong_ms.policy import DEFAULT_ESTIMATOR, Estimator
+from manilong_ms.eval.protocol import Protocol
+from manilong_ms.eval.report import ReportError, render
+from manilong_ms.eval.run_folder import RunFolderError, one_shot_demos
+from manilong_ms.frames import demo_signals
+from manilong_ms.labels import LabelError, label_pair
+from manilong_ms.policy import DEFAULT_ESTIMATOR, Estimator, PolicyOptions, policy_factory
+from manilong_ms.tasks.registry import TASKS, UnknownTaskError, get_task
+from manilong_ms.tasks.solver import run_solver
 from manilong_ms.train.config import NETWORKS, TrainConfig
+from manilong_ms.train.data import VALIDATION_EVERY, TrainingDataError, build_training_data
+from manilong_ms.train.trainer import TrainingError, objective_for
+from manilong_ms.train.trainer import evaluate as evaluate_network
+from manilong_ms.train.trainer import train as run_training
 from manilong_ms.usage import AtLeast, Exists, Output, Task, UsageError, checked, one_line_parse_errors
+from manilong_ms.visualize import plot_label_pair, plot_point_cloud, plot_timeline
+from manilong_ms.vlm import VLMConfig, VLMError, decompose_vlm
 
 JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
 
 
-def _tasks():
-    import manilong_ms.tasks as tasks
-
-    return tasks
-
-
 def _chosen_tasks(tasks: list[str] | None, suite: str | None) -> list[str]:
-    from manilong_ms.datasets import evaluated_tasks
 
     chosen = list(tasks or []) + (evaluated_tasks(suite) if suite else [])
     if not chosen:
@@ -51,7 +67,7 @@ def tasks(json_out: JsonFlag = False) -> None:
     Args:
         json_out: print the list as JSON.
     """
-    rows = [asdict(cls.info()) for _, cls in sorted(_tasks().TASKS.items())]
+    rows = [asdict(cls.info()) for _, cls in sorted(TASKS.items())]
     if json_out:
         print(json.dumps(rows, indent=2))
         return
@@ -79,9 +95,6 @@ def solve(
         seed: the first seed; the episodes use SEED .. SEED+EPISODES-1.
         json_out: print the report as JSON (success_rate, seconds_per_episode, failures).
     """
-    from manilong_ms.agents.planner import MotionPlanner
-    from manilong_ms.demos import make_demo_env
-    from manilong_ms.tasks.solver import run_solver
 
     env = make_demo_env(task)
     env.reset(seed=seed)
@@ -137,9 +150,6 @@ def generate(
         point_clouds: store the fused point cloud of every decision frame (policies and training need them).
         video: also write an mp4 of each episode.
     """
-    from manilong_ms.datasets import VARIATIONS, Job, Plan, suite_plan
-    from manilong_ms.datasets import generate as run
-    from manilong_ms.tasks.registry import get_task
 
     if (task is None) == (suite is None):
         raise UsageError("give exactly one of --task or --suite")
@@ -153,7 +163,7 @@ def generate(
         if split == VARIATIONS and count > variations:
             raise UsageError(f"--num-demos: {task} has {variations} variations, not {count}")
         plan = Plan([Job(task, split, count)])
-    manifest = run(plan, out, workers=workers, point_clouds=point_clouds, video=video)
+    manifest = generate_dataset(plan, out, workers=workers, point_clouds=point_clouds, video=video)
     print(
         json.dumps(
             dict(
@@ -187,11 +197,6 @@ def decompose(
         plot: write a timeline PNG of the first demo here.
         vlm_fallback: when the VLM gives no valid answer, fall back to the rules instead of failing.
     """
-    from manilong_ms.decompose import boundary_scores, decompose_rules
-    from manilong_ms.demos import DemoError, load_demo
-    from manilong_ms.frames import demo_signals
-    from manilong_ms.visualize import plot_timeline
-    from manilong_ms.vlm import VLMConfig, decompose_vlm
 
     files = [f for d in demo for f in (sorted(d.rglob("episode_??????.h5")) if d.is_dir() else [d])]
     if not files:
@@ -265,9 +270,6 @@ def labels(
         plot: write both clouds with the region and a sample of correspondences to this PNG.
         json_out: print the labels as JSON.
     """
-    from manilong_ms.demos import load_demo
-    from manilong_ms.labels import label_pair
-    from manilong_ms.visualize import plot_label_pair
 
     if len(demo) != 2:
         raise UsageError(f"--demo: give exactly two demos (--demo A --demo B), got {len(demo)}")
@@ -318,10 +320,6 @@ def demo(
         workers: evaluation worker processes (0: this process, which reuses the env that recorded the
             demonstration: for a few episodes faster than starting workers).
     """
-    from manilong_ms.demos import episode_name, load_demo
-    from manilong_ms.eval.expected import expectation
-    from manilong_ms.eval.report import render
-    from manilong_ms.visualize import plot_point_cloud
 
     generate(task, num_demos=1, split="oneshot", out=out, video=True)
     split_dir = Path(out) / task / "oneshot"
@@ -362,7 +360,6 @@ def dataset(
         path: the dataset folder (made by 'manilong generate').
         replay_states: also reset each episode's task with its seed and compare the initial state.
     """
-    from manilong_ms.datasets import check_dataset, missing_manifest
 
     if problem := missing_manifest(path):
         raise UsageError(f"PATH: {problem}")
@@ -404,8 +401,6 @@ def train(
     Args:
         network: 'region', 'matcher', 'router', or 'all' (the three in sequence into OUT/<network>).
     """
-    from manilong_ms.datasets import missing_manifest
-    from manilong_ms.train.trainer import train as run_training
 
     if problem := missing_manifest(cfg.data):
         raise UsageError(f"--data: {problem}")
@@ -439,9 +434,6 @@ def validate(
         batch_size: default: the run's (the backbone voxelizes each batch on one grid, so batches of another size
             can change the last digits).
     """
-    from manilong_ms.checkpoint import CheckpointError, load_model
-    from manilong_ms.train.data import VALIDATION_EVERY, build_training_data
-    from manilong_ms.train.trainer import evaluate, objective_for
 
     runs = [run] if (run / "config.json").exists() else [run / n for n in NETWORKS if (run / n).exists()]
     if not runs:
@@ -454,7 +446,7 @@ def validate(
         cfg = dataclasses.replace(TrainConfig(data=data, out=r), network=network, points=config["points"])
         cfg = dataclasses.replace(cfg, **{network: type(getattr(cfg, network))(**config[network])})
         size = batch_size or config["batch_size"]
-        metrics = evaluate(objective_for(cfg), model, table, table.split(True), torch.device("cpu"), size)
+        metrics = evaluate_network(objective_for(cfg), model, table, table.split(True), torch.device("cpu"), size)
         recorded_path = r / "metrics.json"
         recorded = json.loads(recorded_path.read_text())["validation"] if recorded_path.exists() else None
         report.append(
@@ -481,27 +473,11 @@ def evaluate(cfg: Annotated[EvalConfig, tyro.conf.arg(name="")]) -> None:
     layouts. Writes OUT/results.json, OUT/episodes.jsonl, OUT/videos/*.mp4, OUT/run.json (the arguments) and a
     wandb run; rerunning the same command skips finished episodes (an OUT holding another run's episodes is
     refused)."""
-    from manilong_ms.eval.rollout import evaluate_policy, one_shot_demos
-    from manilong_ms.policy import policy_factory
-
     chosen = _chosen_tasks(cfg.tasks, cfg.suite)
     if cfg.num_envs > 0 and cfg.backend == "cuda" and not torch.cuda.is_available():
         raise UsageError("--backend cuda: no CUDA device on this machine (use --backend cpu or auto)")
     demos = {task: one_shot_demos(cfg.data, task, cfg.all_variations) for task in chosen}
-    make = policy_factory(cfg.policy, cfg.policy_options())
-    results = evaluate_policy(
-        cfg.policy,
-        make,
-        demos,
-        cfg.out,
-        cfg.protocol(),
-        cfg.workers,
-        cfg.policy_config(),
-        cfg.wandb_mode,
-        cfg.num_envs,
-        cfg.backend,
-        cfg.as_json(),
-    )
+    results = evaluate_policy(cfg.eval_run(demos))
     for task, row in results["tasks"].items():
         print(
             f"{task:34s} success {row['success_mean']:.2f} ± {row['success_std']:.2f} over {row['episodes']} episodes"
@@ -546,10 +522,6 @@ def diagnose(
         true_regions: the policy matches the oracle's ground-truth region of each demo frame instead of its own.
         workers: single-env worker processes (0: run in this process).
     """
-    from manilong_ms.eval.diagnose import diagnose as run
-    from manilong_ms.eval.diagnose import render_diagnosis
-    from manilong_ms.eval.rollout import Protocol, one_shot_demos
-    from manilong_ms.policy import PolicyOptions, policy_factory
 
     chosen = _chosen_tasks(tasks, suite)
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
@@ -560,7 +532,7 @@ def diagnose(
         positioning=positioning,
         matcher=matcher,
     )
-    result = run(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions, workers)
+    result = run_diagnosis(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions, workers)
     print(render_diagnosis(result))
     print(json.dumps(dict(out=str(out / "diagnosis.json"))))
 
@@ -577,7 +549,6 @@ def report(
         runs: run folders written by 'manilong eval'; runs of one policy (say its SH and LH tasks) are merged.
         out: where report.md and the plots go (default: the first run folder).
     """
-    from manilong_ms.eval.report import render
 
     print(render(runs, out or runs[0]))
 
@@ -602,16 +573,6 @@ COMMANDS = dict(
 def main(argv: list[str] | None = None) -> None:
     """The 'manilong' entry point; '--debug' anywhere (or MANILONG_DEBUG=1) shows tracebacks of refused
     commands."""
-    from manilong_ms.checkpoint import CheckpointError
-    from manilong_ms.decompose import PhaseError
-    from manilong_ms.demos import DemoError
-    from manilong_ms.eval.report import ReportError
-    from manilong_ms.eval.rollout import RunFolderError
-    from manilong_ms.labels import LabelError
-    from manilong_ms.tasks.registry import UnknownTaskError
-    from manilong_ms.train.data import TrainingDataError
-    from manilong_ms.train.trainer import TrainingError
-    from manilong_ms.vlm import VLMError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("MANILONG_DEBUG", "") not in ("", "0")

@@ -27,11 +27,14 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import torch
 from tqdm import tqdm
 
 import manilong_ms
+from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.cache import atomic_write_text
-from manilong_ms.demos import DemoError, episode_name, finished_episodes, load_demo
+from manilong_ms.demos import DemoError, episode_name, finished_episodes, load_demo, make_demo_env, record_episode
+from manilong_ms.tasks.registry import get_task, suite_tasks
 
 SPLIT_OFFSETS = {"train": 0, "oneshot": 10_000_000, "eval": 20_000_000, "variations": 30_000_000}
 VARIATIONS = "variations"
@@ -79,7 +82,6 @@ class Plan:
 def evaluated_tasks(suite: str) -> list[str]:
     """The tasks a suite evaluates one-shot: every task of it, except that the vertical slice evaluates only its
     long-horizon tasks (its short-horizon tasks are what the networks train on)."""
-    from manilong_ms.tasks.registry import get_task, suite_tasks
 
     tasks = suite_tasks(suite)
     return [t for t in tasks if get_task(t).level != "SH"] if suite == "slice" else tasks
@@ -88,7 +90,6 @@ def evaluated_tasks(suite: str) -> list[str]:
 def suite_plan(suite: str, train_demos: int = TRAIN_DEMOS, eval_episodes: int = EVAL_EPISODES) -> Plan:
     """A suite's dataset: training demos of its short-horizon tasks, one one-shot demo of each task it evaluates
     (``evaluated_tasks``) and their evaluation seeds."""
-    from manilong_ms.tasks.registry import get_task, suite_tasks
 
     train = [Job(t, "train", train_demos) for t in suite_tasks(suite) if get_task(t).level == "SH"]
     evaluated = evaluated_tasks(suite)
@@ -101,8 +102,6 @@ _ENVS: dict = {}
 
 def env_and_planner(task: str, video: bool):
     """This process's CPU env (joint-position control) and motion planner for ``task``, built once."""
-    from manilong_ms.agents.planner import MotionPlanner
-    from manilong_ms.demos import make_demo_env
 
     key = (task, video)
     if key not in _ENVS:
@@ -114,7 +113,6 @@ def env_and_planner(task: str, video: bool):
 
 def generate_episode(task: str, split: str, out_dir: str, index: int, point_clouds: bool, video: bool) -> dict:
     """Records episode ``index`` (trying its attempt seeds in order); runs in a worker process."""
-    from manilong_ms.demos import record_episode
 
     env, planner = env_and_planner(task, video)
     failures = []
@@ -158,7 +156,6 @@ def generate_episode(task: str, split: str, out_dir: str, index: int, point_clou
 
 def _worker_init() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # one env per process: no thread oversubscription
-    import torch
 
     torch.set_num_threads(1)
 
@@ -166,7 +163,6 @@ def _worker_init() -> None:
 def generate(plan: Plan, out: Path, workers: int = 1, point_clouds: bool = True, video: bool = False) -> dict:
     """Generates every missing episode of ``plan`` into ``out`` and (re)writes the manifest. Resumable:
     finished episodes (their .json exists) are skipped. Returns the manifest."""
-    from manilong_ms.tasks.registry import get_task
 
     out = Path(out)
     for job in plan.jobs:
@@ -231,7 +227,6 @@ def file_sha256(path: Path) -> str:
 
 def write_manifest(out: Path, plan: Plan, results: dict, point_clouds: bool, seconds: float) -> dict:
     """Writes ``out/manifest.json`` from the files on disk (sizes, checksums) and the generation results."""
-    from manilong_ms.tasks.registry import get_task
 
     old = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).exists() else {}
     tasks: dict = {}
@@ -362,7 +357,6 @@ def _check_episode(out: Path, task: str, ep: dict, point_clouds: bool) -> list[s
 
 
 def _check_initial_states(out: Path, task: str, info: dict) -> list[str]:
-    from manilong_ms.demos import make_demo_env
 
     episodes = [(split, ep) for split, part in info["splits"].items() for ep in part.get("episodes", [])]
     if not episodes:

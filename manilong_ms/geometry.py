@@ -11,6 +11,9 @@ import roma
 import torch
 import torch.nn.functional as F
 
+HALF_TURN = np.diag([-1.0, -1.0, 1.0, 1.0])
+"""a half turn about the TCP's approach (z) axis: an open parallel-jaw gripper is the same after it"""
+
 
 def voxel_downsample_mask(xyz: torch.Tensor, valid: torch.Tensor, voxel_size: float) -> torch.Tensor:
     """Keeps the first valid point of every occupied voxel. xyz (B, M, 3), valid (B, M) -> mask (B, M)."""

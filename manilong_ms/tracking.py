@@ -7,7 +7,7 @@ import sys
 
 def wandb_run(**init_kwargs):
     """``wandb.init(**init_kwargs)`` with wandb's own console output off, and one line to stderr naming the run."""
-    import wandb
+    import wandb  # lazily: wandb takes seconds to import and only a logged run needs it
 
     run = wandb.init(settings=wandb.Settings(silent=True), **init_kwargs)
     if init_kwargs.get("mode") == "offline":

@@ -20,8 +20,11 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from tyro import _errors  # tyro's parse-error events, pinned with tyro's version in pyproject.toml
 from tyro.conf import _markers
 from tyro.conf._confstruct import _ArgConfig
+
+from manilong_ms.tasks.registry import UnknownTaskError, get_task
 
 
 class UsageError(ValueError):
@@ -83,8 +86,6 @@ class Task:
     """A registered task id (or a list of them)."""
 
     def check(self, name: str, value) -> None:
-        from manilong_ms.tasks.registry import UnknownTaskError, get_task
-
         for task in value if isinstance(value, list | tuple) else [value]:
             try:
                 get_task(task)
@@ -147,8 +148,6 @@ def checked(command: Callable) -> Callable:
 
 def _parse_error_line(event) -> str | None:
     """One line for a tyro parse failure, or None to let tyro print its own."""
-    from tyro import _errors
-
     if isinstance(event, _errors.InvalidChoice):
         choices = ", ".join(event.choices)
         return f"{event.argument.display_name()}: invalid choice {event.value!r} (choose from {choices})"
@@ -169,7 +168,6 @@ def _parse_error_line(event) -> str | None:
 @contextmanager
 def one_line_parse_errors() -> Iterator[None]:
     """tyro's parse errors raised as ``UsageError`` (one line) instead of printed as a box."""
-    from tyro import _errors  # tyro's parse-error hook, pinned with tyro's version in pyproject.toml
 
     def hook(event) -> None:
         line = _parse_error_line(event)

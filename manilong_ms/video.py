@@ -13,6 +13,8 @@ import gymnasium as gym
 import imageio
 import numpy as np
 
+from manilong_ms.tasks.registry import short_name
+
 FPS = 20
 HOLD_SECONDS = 3.0
 """how long the last frame is shown with the outcome (and so the shortest video)"""
@@ -67,8 +69,6 @@ def caption(frame: np.ndarray, lines: Sequence[str], colors: Sequence[tuple[int,
 
 def header(task: str, variation: int | None, who: str, seed: int) -> str:
     """The caption's first line: ``StackBlocks var 19 | oracle | seed 20000000``."""
-    from manilong_ms.tasks.registry import short_name
-
     return f"{short_name(task)} var {variation} | {who} | seed {seed}"
 
 
@@ -104,7 +104,7 @@ def write_video(
 ) -> int:
     """Writes ``frames`` (at least one), frame i captioned with ``captions[i]``, then the last frame captioned with
     ``final`` for ``hold_seconds``, as an mp4 at ``path``; returns the frames written. The file appears whole or not
-    at all: a rerun takes an existing video as done (``rollout._missing_videos``)."""
+    at all: a rerun takes an existing video as done (``evaluate._missing_videos``)."""
     if not frames:
         raise ValueError(f"{path}: a video needs at least one frame")
     path = Path(path)
@@ -130,7 +130,7 @@ def write_video(
 
 class FrameRecorder(gym.Wrapper):
     """Keeps every ``every``-th rendered frame of the steps taken through it and the decision each belongs to
-    (``decision``, which whoever drives the episode sets: ``batched.run_batch``, the demonstration recorder)."""
+    (``decision``, which whoever drives the episode sets: ``rollout.run_batch``, the demonstration recorder)."""
 
     def __init__(self, env: gym.Env, every: int = 4):
         super().__init__(env)

@@ -1,4 +1,4 @@
-"""Solver skills: the moves scripted solvers are made of, on top of ``solver.Executor``.
+"""Solver skills: the moves scripted solvers are made of, on top of ``solver.SolverExecutor``.
 
 Each is one of RLBench's waypoint patterns (approach and grasp, lift, carry and place, pull along a joint, turn
 about an axis, insert along an axis, release and retreat), so that a task's solver reads as its waypoints. Poses
@@ -20,7 +20,7 @@ from mani_skill.utils.structs.actor import Actor
 from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.tasks.base import np_pose
 from manilong_ms.tasks.sampling import top_down_grasps, top_down_quat, yaw_of
-from manilong_ms.tasks.solver import Executor, SolverFailed
+from manilong_ms.tasks.solver import SolverExecutor, SolverFailed
 
 Poses = sapien.Pose | list[sapien.Pose]
 
@@ -42,12 +42,12 @@ def _translated(poses: Poses, offset) -> list[sapien.Pose]:
     return [sapien.Pose(np.add(p.p, offset), p.q) for p in _poses(poses)]
 
 
-def tcp_position(ex: Executor) -> np.ndarray:
+def tcp_position(ex: SolverExecutor) -> np.ndarray:
     return ex.base.agent.tcp.pose.p[0].cpu().numpy()
 
 
 # ------------------------------------------------------------------------------------------------ grasping
-def approach_and_grasp(ex: Executor, grasp: Poses, approach: Poses, name: str) -> None:
+def approach_and_grasp(ex: SolverExecutor, grasp: Poses, approach: Poses, name: str) -> None:
     """To the pre-grasp pose ``approach`` (planned around the obstacles, ``name`` excluded), straight onto
     ``grasp``, close."""
     ex.move(_poses(approach), label=f"above_{name}")
@@ -55,7 +55,7 @@ def approach_and_grasp(ex: Executor, grasp: Poses, approach: Poses, name: str) -
     ex.close_gripper(label=f"close_{name}")
 
 
-def top_down_grasp(ex: Executor, xyz, yaw: float, above_z: float, name: str) -> None:
+def top_down_grasp(ex: SolverExecutor, xyz, yaw: float, above_z: float, name: str) -> None:
     """A top-down grasp at ``xyz`` (fingers closing along (sin yaw, -cos yaw, 0)), approached from ``above_z``."""
     approach_and_grasp(ex, top_down_grasps(xyz, yaw), top_down_grasps([*xyz[:2], above_z], yaw), name)
 
@@ -71,20 +71,20 @@ def side_grasp_quat(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
     return sapien.Pose(mat).q
 
 
-def lift(ex: Executor, poses: Poses, name: str) -> None:
+def lift(ex: SolverExecutor, poses: Poses, name: str) -> None:
     """Straight up (or out) to ``poses`` holding what was grasped."""
     ex.move(_poses(poses), linear=True, collision=False, label=f"lift_{name}")
 
 
 # ------------------------------------------------------------------------------------------- carrying
-def aim_held(ex: Executor, held: Actor, target) -> np.ndarray:
+def aim_held(ex: SolverExecutor, held: Actor, target) -> np.ndarray:
     """The TCP position that puts the held object's origin at ``target``: corrects for where the object sits
     between the fingers, which the grasp never gets exactly (place the object, not the TCP)."""
     in_hand = held.pose.p[0].cpu().numpy() - tcp_position(ex)
     return np.asarray(target, dtype=np.float64) - in_hand
 
 
-def aim_held_turned(ex: Executor, held: Actor, target, turns: list[float]) -> list[sapien.Pose]:
+def aim_held_turned(ex: SolverExecutor, held: Actor, target, turns: list[float]) -> list[sapien.Pose]:
     """Top-down TCP poses that bring the origin of ``held``, held as it is now, to ``target`` after the wrist
     turns about the vertical by each of ``turns`` (rad): ``aim_held`` for a held object that must also be turned
     to fit (a ring onto a square peg, a shape into its hole)."""
@@ -98,13 +98,13 @@ def aim_held_turned(ex: Executor, held: Actor, target, turns: list[float]) -> li
     return goals
 
 
-def carry(ex: Executor, held: Actor, poses: Poses, name: str) -> None:
+def carry(ex: SolverExecutor, held: Actor, poses: Poses, name: str) -> None:
     """A transit move holding ``held`` (planned around the obstacles, the held object not one of them)."""
     ex.move(_poses(poses), ignore=(held.name,), label=f"above_{name}")
 
 
 def place_held(
-    ex: Executor, held: Actor, target, yaw: float, transit_z: float, name: str, xy_only: bool = False
+    ex: SolverExecutor, held: Actor, target, yaw: float, transit_z: float, name: str, xy_only: bool = False
 ) -> np.ndarray:
     """Carry ``held`` top-down over ``target`` at ``transit_z``, lower it straight until its origin is at
     ``target`` (``xy_only``: only over it, the TCP lowered to ``target``'s height), and open. Returns the TCP
@@ -118,7 +118,7 @@ def place_held(
     return tcp
 
 
-def release_and_retreat(ex: Executor, offset, name: str, release: bool = True) -> None:
+def release_and_retreat(ex: SolverExecutor, offset, name: str, release: bool = True) -> None:
     """Open (unless already open: ``release=False``), then back the TCP straight off by ``offset`` (m, world)."""
     if release:
         ex.open_gripper(label=f"release_{name}")
@@ -128,7 +128,7 @@ def release_and_retreat(ex: Executor, offset, name: str, release: bool = True) -
 
 
 # ------------------------------------------------------------------------------------ articulations
-def pull_along(ex: Executor, direction, distance: float, name: str) -> None:
+def pull_along(ex: SolverExecutor, direction, distance: float, name: str) -> None:
     """Straight along ``direction`` by ``distance`` from where the TCP is, keeping its orientation (pull a drawer
     out, push a button or a lever)."""
     u = np.asarray(direction, dtype=np.float64) / np.linalg.norm(direction)
@@ -144,7 +144,7 @@ def turned_about(pose: sapien.Pose, point, axis, angle: float) -> sapien.Pose:
     return pivot * rotation * pivot.inv() * pose
 
 
-def turn_about(ex: Executor, point, axis, angle: float, name: str, step: float = math.radians(15)) -> None:
+def turn_about(ex: SolverExecutor, point, axis, angle: float, name: str, step: float = math.radians(15)) -> None:
     """Turn the TCP (and what it holds) by ``angle`` about the world axis through ``point``, as straight TCP moves
     of at most ``step`` each (a tap's handle, a knob, a lid screwed on)."""
     start = sapien.Pose(tcp_position(ex), ex.base.agent.tcp.pose.q[0].cpu().numpy())
@@ -154,7 +154,7 @@ def turn_about(ex: Executor, point, axis, angle: float, name: str, step: float =
         ex.move(pose, linear=True, collision=False, label=f"turn_{name}_{i}")
 
 
-def insert_along(ex: Executor, axis, depth: float, name: str) -> None:
+def insert_along(ex: SolverExecutor, axis, depth: float, name: str) -> None:
     """Straight along ``axis`` by ``depth`` from where the TCP is (into a socket, onto a peg, into a slot)."""
     u = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
     here = sapien.Pose(tcp_position(ex), ex.base.agent.tcp.pose.q[0].cpu().numpy())
@@ -174,7 +174,7 @@ def feasible(planner: MotionPlanner, qpos: np.ndarray, moves: list[Move], straig
     return True
 
 
-def go(ex: Executor, goals: list[Poses], label: str, ignore: tuple[str, ...] = ()) -> None:
+def go(ex: SolverExecutor, goals: list[Poses], label: str, ignore: tuple[str, ...] = ()) -> None:
     """A collision-checked move to the first of ``goals`` (each a set of equivalent poses) reached by a straight
     TCP line or screw motion (the arm keeps a known configuration), or, where none is, by a free path to the
     first."""
@@ -187,7 +187,7 @@ def go(ex: Executor, goals: list[Poses], label: str, ignore: tuple[str, ...] = (
     ex.move(_poses(goals[0]), ignore=ignore, label=label)
 
 
-def straight(ex: Executor, poses: Poses, label: str, ignore: tuple[str, ...] = ()) -> None:
+def straight(ex: SolverExecutor, poses: Poses, label: str, ignore: tuple[str, ...] = ()) -> None:
     """A straight TCP line clear of the obstacles (``ignore`` left out), or, where there is none, a straight line
     ignoring collisions (RLBench's ``ignore_collisions``)."""
     try:

@@ -95,13 +95,13 @@ def test_batched_grasp_check_matches_maniskills_contact_query():
     from manilong_ms.agents.planner import MotionPlanner
     from manilong_ms.tasks.long_horizon.stack_blocks import grasp_yaw
     from manilong_ms.tasks.sampling import top_down_grasps
-    from manilong_ms.tasks.solver import Executor
+    from manilong_ms.tasks.solver import SolverExecutor
 
     e = gym.make("ManiLong-StackBlocks-v1", obs_mode="none", control_mode="pd_joint_pos")
     e.reset(seed=0)
     u = e.unwrapped
     assert not u.agent.grasped(u.cubes).any()
-    ex = Executor(e, MotionPlanner.for_env(e))
+    ex = SolverExecutor(e, MotionPlanner.for_env(e))
     cube = u.task_state()["targets"][0]
     yaw = grasp_yaw(cube, u.task_state()["pad"].p)
     ex.move(top_down_grasps([*cube.p[:2], 0.12], yaw))

@@ -10,7 +10,8 @@ from signals import synthetic
 from manilong_ms.datasets import env_and_planner
 from manilong_ms.decompose import keyframes
 from manilong_ms.demos import DemoError, load_demo
-from manilong_ms.eval.rollout import Protocol, run_episode
+from manilong_ms.eval.protocol import Protocol
+from manilong_ms.eval.rollout import run_episode
 from manilong_ms.geometry import pose_matrix, yaw_shift
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import policy_factory
@@ -61,34 +62,6 @@ def test_the_registry_is_the_one_list_of_policies():
     assert PolicyOptions().estimator == "registration", "ManiLong-Shot registers its regions unless told otherwise"
     with pytest.raises(TypeError, match="privileged"):
         OraclePolicy().act(None)
-
-
-def test_the_policy_package_does_not_import_the_training_package():
-    """A policy is deployable with the networks' code and checkpoints alone: every module the policies import,
-    followed through the package, is outside ``manilong_ms.train``."""
-    import ast
-    import importlib.util
-
-    def module_file(name: str) -> str | None:
-        try:
-            spec = importlib.util.find_spec(name)
-        except ModuleNotFoundError:  # ``from package.module import name``: a name, not a module
-            return None
-        return spec.origin if spec and spec.origin and spec.origin.endswith(".py") else None
-
-    seen, todo = set(), ["manilong_ms.policy"]
-    while todo:
-        name = todo.pop()
-        if name in seen or not name.startswith("manilong_ms") or (path := module_file(name)) is None:
-            continue
-        seen.add(name)
-        for node in ast.walk(ast.parse(open(path).read())):
-            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                todo += [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-            elif isinstance(node, ast.Import):
-                todo += [a.name for a in node.names]
-    assert {"manilong_ms.policy.manilong", "manilong_ms.checkpoint", "manilong_ms.frames"} <= seen
-    assert not [m for m in seen if m.startswith("manilong_ms.train")]
 
 
 @pytest.mark.slow

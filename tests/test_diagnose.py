@@ -7,18 +7,10 @@ import pytest
 import torch
 
 from manilong_ms.demos import load_demo
-from manilong_ms.eval.diagnose import (
-    Shadowed,
-    _plot,
-    diagnose,
-    exchanged_references,
-    pose_error,
-    render_diagnosis,
-    summarize_decisions,
-    symmetric_pose_error,
-    turned_about,
-)
-from manilong_ms.eval.rollout import Protocol, RunFolderError
+from manilong_ms.eval.diagnose import Shadowed, _plot, diagnose, render_diagnosis, summarize_decisions
+from manilong_ms.eval.pose_errors import exchanged_references, pose_error, symmetric_pose_error, turned_about
+from manilong_ms.eval.protocol import Protocol
+from manilong_ms.eval.run_folder import RunFolderError
 from manilong_ms.geometry import yaw_shift
 from manilong_ms.policy import policy_factory
 from manilong_ms.policy.manilong import ManiLongShotPolicy

@@ -9,21 +9,17 @@ from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.cli import generate
 from manilong_ms.datasets import env_and_planner
 from manilong_ms.demos import DemoError, load_demo, make_demo_env
-from manilong_ms.eval.batched import lockstep
+from manilong_ms.eval.evaluate import EvalRun, evaluate_policy
+from manilong_ms.eval.protocol import EpisodeResult, Protocol
 from manilong_ms.eval.report import ReportError, average_ranks, render
-from manilong_ms.eval.rollout import (
-    EpisodeResult,
-    Protocol,
-    RunFolderError,
-    evaluate_policy,
-    one_shot_demos,
-    run_episode,
-    summarize,
-)
+from manilong_ms.eval.rollout import run_episode
+from manilong_ms.eval.run_folder import RunFolderError, one_shot_demos
+from manilong_ms.eval.summary import summarize
 from manilong_ms.observation import Observation
 from manilong_ms.policy.base import IN_RESET, PERCEPTION, Action, Policy
 from manilong_ms.policy.oracle import OraclePolicy
 from manilong_ms.policy.replay import ReplayPolicy
+from manilong_ms.tasks.execution import lockstep
 from manilong_ms.usage import UsageError
 
 TASK = "ManiLong-OpenDrawer-v1"
@@ -98,7 +94,7 @@ def test_the_policy_sees_observations_without_segmentation_and_seeds_reproduce(d
 def test_results_schema_and_resume(demo_path, tmp_path):
     protocol = Protocol(seeds=2, trials=1, budget=2, videos=1)
     demos = {TASK: {load_demo(demo_path).reset_options["variation"]: demo_path}}
-    results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1, wandb_mode="offline")
+    results = evaluate_policy(EvalRun("replay", ReplayPolicy, demos, tmp_path, protocol))
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert runs and list(runs[0].glob("*.wandb")), "the evaluation is logged to an offline wandb run"
     (video,) = (tmp_path / "videos").glob("*.mp4")  # the first trial of seed 0 only
@@ -117,21 +113,23 @@ def test_results_schema_and_resume(demo_path, tmp_path):
         and "mani_skill" in results["versions"]
     )
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
-    again = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=1, wandb_mode="disabled")
+    again = evaluate_policy(EvalRun("replay", ReplayPolicy, demos, tmp_path, protocol, wandb_mode="disabled"))
     assert (tmp_path / "episodes.jsonl").read_text().splitlines() == lines, "finished episodes are not rerun"
     assert again["tasks"] == results["tasks"]
     assert json.loads((tmp_path / "results.json").read_text())["policy"] == "replay"
     with pytest.raises(RunFolderError, match="another run"):  # its episodes would be counted as the oracle's
-        evaluate_policy("oracle", OraclePolicy, demos, tmp_path, protocol, workers=1, wandb_mode="disabled")
+        evaluate_policy(EvalRun("oracle", OraclePolicy, demos, tmp_path, protocol, wandb_mode="disabled"))
     with pytest.raises(RunFolderError, match='"budget": 2'):
-        evaluate_policy("replay", ReplayPolicy, demos, tmp_path, Protocol(2, 1, budget=5), wandb_mode="disabled")
+        evaluate_policy(
+            EvalRun("replay", ReplayPolicy, demos, tmp_path, Protocol(2, 1, budget=5), wandb_mode="disabled")
+        )
 
 
 def test_the_evaluation_arguments_are_one_dataclass_stored_verbatim_in_run_json(tmp_path):
     import tyro
 
     from manilong_ms.eval.config import EvalConfig
-    from manilong_ms.eval.rollout import claim_folder
+    from manilong_ms.eval.run_folder import claim_folder
 
     args = ["--policy", "manilong", "--out", str(tmp_path / "run"), "--data", str(tmp_path), "--suite", "slice"]
     cfg = tyro.cli(EvalConfig, args=[*args, "--matcher", "registration", "--seeds", "2", "--no-positioning"])
@@ -180,7 +178,9 @@ def test_all_variations_evaluates_each_with_its_own_demonstration_on_the_same_la
     demos = {TASK: one_shot_demos(variation_data, TASK, all_variations=True)}
     assert sorted(demos[TASK]) == [0, 1, 2] and demos[TASK][2].parent.name == "variations"
     protocol = Protocol(seeds=1, trials=2, budget=1, all_variations=True)
-    results = evaluate_policy("replay", ReplayPolicy, demos, tmp_path, protocol, workers=0, wandb_mode="disabled")
+    results = evaluate_policy(
+        EvalRun("replay", ReplayPolicy, demos, tmp_path, protocol, workers=0, wandb_mode="disabled")
+    )
     rows = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
     assert sorted((r["variation"], r["trial"]) for r in rows) == [(v, t) for v in range(3) for t in range(2)]
     layouts = {v: sorted(r["env_seed"] for r in rows if r["variation"] == v) for v in range(3)}
@@ -252,7 +252,7 @@ def test_runs_of_one_policy_evaluated_apart_are_one_column(tmp_path):
 
 
 def test_a_run_without_a_success_or_failure_on_video_reruns_the_first_one(tmp_path):
-    from manilong_ms.eval.rollout import _missing_videos
+    from manilong_ms.eval.evaluate import _missing_videos
 
     outcomes = {(0, 0): False, (0, 1): False, (1, 0): True, (1, 1): True}
     rows = [EpisodeResult(TASK, "replay", s, t, 0, ok, 1, 0, 0, variation=2) for (s, t), ok in outcomes.items()]
@@ -327,7 +327,7 @@ def test_manilong_policy_takes_its_phases_from_the_vlm_when_asked(demo_path):
 
 @pytest.mark.slow
 def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
-    from manilong_ms.eval.rollout import EvalBench
+    from manilong_ms.eval.eval_bench import EvalBench
 
     data = demo_path.parent.parent.parent
     report = EvalBench(task=TASK, data=data, episodes=1, workers=0, budget=3).run()
@@ -373,16 +373,29 @@ def test_lockstep_holds_the_last_target_of_shorter_paths_and_the_pose_of_envs_wi
 
 @pytest.mark.slow
 def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_episode(demo_path, tmp_path):
-    from manilong_ms.eval.batched import PlannerPool, PlanRequest, ProcessBatch, run_batch
+    from manilong_ms.eval.batches import ProcessBatch
+    from manilong_ms.eval.rollout import run_batch
     from manilong_ms.policy import policy_factory
+    from manilong_ms.tasks.execution import Motion, PlannerPool, PlanRequest
 
     demo = load_demo(demo_path)
     demos = {TASK: {demo.reset_options["variation"]: demo_path}}
     protocol = Protocol(seeds=1, trials=3, videos=1)
     oracle = policy_factory("oracle")
-    evaluate_policy("oracle", oracle, demos, tmp_path / "single", dataclasses.replace(protocol, videos=0), 0)
+    single = dataclasses.replace(protocol, videos=0)
+    evaluate_policy(EvalRun("oracle", oracle, demos, tmp_path / "single", single, workers=0, wandb_mode="disabled"))
     batched = evaluate_policy(  # 3 episodes in batches of 2: the second batch has a spare env
-        "oracle", oracle, demos, tmp_path / "batched", protocol, 0, None, "disabled", num_envs=2, backend="cpu"
+        EvalRun(
+            "oracle",
+            oracle,
+            demos,
+            tmp_path / "batched",
+            protocol,
+            workers=0,
+            num_envs=2,
+            backend="cpu",
+            wandb_mode="disabled",
+        )
     )
 
     def rows(run: str) -> list[tuple]:
@@ -402,7 +415,7 @@ def test_batched_lockstep_rollouts_match_the_worker_pool_and_contain_a_failing_e
         bad, good = run_batch(batch, planners, [GarbagePolicy(), spy], demo, TASK, [(0, 0), (0, 1)], short)
         assert len(spy.seen) == 2 and all(type(o) is Observation for o in spy.seen), "no segmentation in a batch"
         qpos, tcp_q = batch.state()
-        (crashed,) = planners.plan([PlanRequest(qpos[0], [None], tcp_q[0], [], True, False, ())])
+        (crashed,) = planners.plan([PlanRequest(qpos[0], tcp_q[0], [], Motion((None,)))])
         assert not crashed.success and crashed.reason.startswith("AttributeError"), "a crash is that plan's failure"
     finally:
         planners.close()

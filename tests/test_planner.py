@@ -6,7 +6,7 @@ import sapien
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.agents.planner import Box, MotionPlanner
 from manilong_ms.tasks.sampling import top_down_quat
-from manilong_ms.tasks.solver import Executor, SolverFailed
+from manilong_ms.tasks.solver import SolverExecutor, SolverFailed
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def _qpos(env):
 
 def test_reachable_pose_is_planned_and_reached(env, planner):
     target = sapien.Pose([0.05, 0.15, 0.15], top_down_quat(0.3))
-    ex = Executor(env, planner)
+    ex = SolverExecutor(env, planner)
     result = ex.move(target)
     assert result.success and result.path.shape[1] == 7
     tcp = env.unwrapped.agent.tcp.pose
@@ -61,7 +61,7 @@ def test_collision_flag_switches_obstacles(planner, env):
 
 
 def test_executor_raises_solver_failed_with_label(env, planner):
-    ex = Executor(env, planner)
+    ex = SolverExecutor(env, planner)
     with pytest.raises(SolverFailed, match="far_away"):
         ex.move(sapien.Pose([2.0, 0.0, 0.2], top_down_quat(0.0)), label="far_away")
 

@@ -5,16 +5,10 @@ import json
 
 import pytest
 
-from manilong_ms.eval.report import (
-    ReportError,
-    _interactions_figure,
-    _success_figure,
-    merge_runs,
-    protocol_episodes,
-    protocol_text,
-    render,
-)
-from manilong_ms.eval.rollout import EpisodeResult, Protocol, summarize
+from manilong_ms.eval.protocol import EpisodeResult, Protocol
+from manilong_ms.eval.report import ReportError, merge_runs, protocol_episodes, protocol_text, render
+from manilong_ms.eval.report_plots import _interactions_figure, _success_figure
+from manilong_ms.eval.summary import summarize
 
 SH, LH = "ManiLong-OpenDrawer-v1", "ManiLong-StackBlocks-v1"  # 3 and 12 interactions
 

@@ -125,8 +125,8 @@ def test_the_rollout_loop_tells_the_recorder_each_decision():
     policy asks for the pose it is at, so nothing moves)."""
     from types import SimpleNamespace
 
-    from manilong_ms.eval.batched import run_batch
-    from manilong_ms.eval.rollout import Protocol
+    from manilong_ms.eval.protocol import Protocol
+    from manilong_ms.eval.rollout import run_batch
     from manilong_ms.observation import Observation
     from manilong_ms.policy.base import Action
 

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.checkpoint import load_checkpoint, save_checkpoint
+from manilong_ms.tracking import wandb_run
 from manilong_ms.train.config import OptimConfig, TrainConfig
 from manilong_ms.train.data import TrainingData, build_training_data
 from manilong_ms.train.objectives import OBJECTIVES, Objective
@@ -135,8 +136,6 @@ class MetricsLog:
         if not enabled:
             return
         if cfg.wandb.mode != "disabled":
-            from manilong_ms.tracking import wandb_run
-
             run_id_path = out / "wandb_id.txt"
             if not run_id_path.exists():
                 atomic_write_text(run_id_path, secrets.token_hex(4))
