@@ -6,8 +6,10 @@ reason, and RRT-Connect runs under a time limit so a plan always ends in bounded
 
 from __future__ import annotations
 
+import itertools
 import os
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -21,6 +23,12 @@ from manilong_ms.agents.xarm7 import XArm7
 MAX_JOINT_STEP = 0.3
 """rad: the most any arm joint may move between consecutive targets of a plan (one control step apart); a plan with
 a larger jump (IK landing on another branch, e.g. the last joint 2 pi away) would swing the arm through the scene"""
+GOAL_MARGIN = 0.5
+"""rad: a free path's goal configuration with this much range left on every joint counts as clear of the limits"""
+FREE_PATH_TRIES = 3
+"""goal configurations a free path is planned to, best first, before mplib's own goal"""
+UNWIND_TRIES = 4
+"""plans tried to unwind a free path's wound joints (``MotionPlanner._unwound``)"""
 
 
 @dataclass(frozen=True)
@@ -140,9 +148,18 @@ class MotionPlanner:
         model.compute_forward_kinematics(full_q)
         return np.asarray(model.get_link_pose(self.planner.move_group_link_id))
 
-    def _ik_near(self, goal_base: np.ndarray, seed_q: np.ndarray, tol: float = 1e-3) -> np.ndarray | None:
-        """Closed-loop IK from ``seed_q`` (so the solution stays on the seed's branch); None if it misses."""
-        q = self.planner.pinocchio_model.compute_IK_CLIK(self.planner.move_group_link_id, goal_base, seed_q, [])[0]
+    def _ik_near(
+        self, goal_base: np.ndarray, seed_q: np.ndarray, tol: float = 1e-3, clamp: bool = False
+    ) -> np.ndarray | None:
+        """Closed-loop IK from ``seed_q`` (so the solution stays on the seed's branch); None if it misses.
+        ``clamp``: every iterate is held within the joint limits, so that the arm's redundancy takes up what a
+        joint at its limit cannot do."""
+        model, link = self.planner.pinocchio_model, self.planner.move_group_link_id
+        if clamp:
+            limits = self.planner.joint_limits
+            q = model.compute_IK_CLIK_JL(link, goal_base, seed_q, limits[:, 0], limits[:, 1])[0]
+        else:
+            q = model.compute_IK_CLIK(link, goal_base, seed_q, [])[0]
         pose = self._ee_pose(q)
         if np.linalg.norm(pose[:3] - goal_base[:3]) > tol or abs(np.dot(pose[3:], goal_base[3:])) < 1 - 1e-5:
             return None
@@ -163,9 +180,10 @@ class MotionPlanner:
         lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
         return bool((q[idx] >= lo - 1e-3).all() and (q[idx] <= hi + 1e-3).all())
 
-    def _reachable(self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = 20) -> bool:
-        """Whether a collision-free IK solution exists: closed-loop IK from ``qpos``, then from a fixed,
-        seeded set of start configurations (mplib's own IK restarts from an unseeded random state)."""
+    def _ik_solutions(self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = 20) -> Iterator[np.ndarray]:
+        """Collision-free IK solutions within the joint limits (full joint vectors): closed-loop IK from ``qpos``,
+        then from a fixed, seeded set of start configurations (mplib's own IK restarts from an unseeded random
+        state)."""
         idx = self.planner.move_group_joint_indices
         lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
         rng = np.random.default_rng(0)
@@ -178,8 +196,30 @@ class MotionPlanner:
                 continue
             self.planner.planning_world.set_qpos_all(q[idx])
             if not self.planner.planning_world.collide_full():
-                return True
-        return False
+                yield q
+
+    def _reachable(self, goal_base: np.ndarray, qpos: np.ndarray) -> bool:
+        """Whether a collision-free IK solution exists (``_ik_solutions``, stopping at the first)."""
+        return next(self._ik_solutions(goal_base, qpos), None) is not None
+
+    def _free_path_goals(self, goal_base: np.ndarray, qpos: np.ndarray) -> list[np.ndarray]:
+        """The arm configurations a free (RRT-Connect) path is planned to, best first: the distinct
+        ``_ik_solutions``, those with ``GOAL_MARGIN`` of range left on every joint first, then the nearest to
+        ``qpos``. mplib's own goal takes a random IK branch (TurnTap's approach ended with the base turned by 6.1
+        rad and the wrist at its limit, with no range left for the straight turns after it), so the same episode
+        ended in different configurations from run to run."""
+        idx = self.planner.move_group_joint_indices
+        lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
+        goals: list[np.ndarray] = []
+        for q in self._ik_solutions(goal_base, qpos):
+            if all(np.abs(q[idx] - g).max() > 1e-2 for g in goals):
+                goals.append(q[idx])
+
+        def key(q: np.ndarray) -> tuple[float, float]:
+            margin = float(np.minimum(q - lo, hi - q).min())
+            return -min(margin, GOAL_MARGIN), float(np.abs(q - qpos[idx]).sum())
+
+        return sorted(goals, key=key)
 
     def _finish_on_target(self, path: np.ndarray, qpos: np.ndarray, goal_base: np.ndarray) -> np.ndarray | None:
         """mplib's screw path stops up to a centimetre short of the goal: refine its last configuration with
@@ -196,23 +236,24 @@ class MotionPlanner:
         return path if jump < 1e-4 else np.vstack([path, end])
 
     def _unwound(self, path: np.ndarray, qpos: np.ndarray) -> np.ndarray:
-        """An RRT path whose end winds a full-turn joint (range 4 pi) past +-pi (mplib's IK picks the goal's branch at
-        random) replanned to the same pose with that joint a turn back, when that plan exists: the wound wrist has
-        no range left for the straight turns that follow (TurnTap's wrist ended at -6.21 rad, its limit -6.28)."""
+        """An RRT path whose end winds full-turn joints (range 4 pi) past +-pi (mplib's IK picks the goal's branch at
+        random) replanned to the same pose with those joints a turn back, all of them or, where that plan fails,
+        as many as can be (at most ``UNWIND_TRIES`` plans), when such a plan exists: the wound wrist has no range
+        left for the straight turns that follow (TurnTap's wrist ended at -6.21 rad, its limit -6.28)."""
         idx = self.planner.move_group_joint_indices
         lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
-        end = path[-1].copy()
-        full_turn = (hi - lo) > 3 * np.pi
-        wound = full_turn & (np.abs(end) > np.pi)
-        if not wound.any():
-            return path
-        end[wound] -= np.sign(end[wound]) * 2 * np.pi
-        with _native_stdout_silenced():
-            res = self.planner.plan_qpos_to_qpos(
-                [end], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
-            )
-        if res["status"] == "Success" and _jump_free(res["position"], qpos):
-            return res["position"]
+        end = path[-1]
+        wound = np.flatnonzero(((hi - lo) > 3 * np.pi) & (np.abs(end) > np.pi))
+        subsets = [s for r in range(len(wound), 0, -1) for s in itertools.combinations(wound, r)]
+        for subset in subsets[:UNWIND_TRIES]:
+            goal = end.copy()
+            goal[list(subset)] -= np.sign(goal[list(subset)]) * 2 * np.pi
+            with _native_stdout_silenced():
+                res = self.planner.plan_qpos_to_qpos(
+                    [goal], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
+                )
+            if res["status"] == "Success" and _jump_free(res["position"], qpos):
+                return res["position"]
         return path
 
     def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
@@ -239,8 +280,10 @@ class MotionPlanner:
             nxt = self._ik_near(pose, q)
             if nxt is None:
                 return PlanResult(False, reason=f"linear: no IK solution {t:.0%} along the line")
-            if not self._within_limits(nxt):
-                return PlanResult(False, reason=f"linear: a joint limit {t:.0%} along the line")
+            if not self._within_limits(nxt):  # the same pose with the joints held within their limits, if any
+                nxt = self._ik_near(pose, q, clamp=True)
+                if nxt is None or not self._within_limits(nxt):
+                    return PlanResult(False, reason=f"linear: a joint limit {t:.0%} along the line")
             if np.abs(nxt[idx] - q[idx]).max() > max_joint_step:
                 return PlanResult(False, reason=f"linear: joint jump {t:.0%} along the line (singularity)")
             world.set_qpos_all(nxt[idx])
@@ -287,7 +330,14 @@ class MotionPlanner:
             screw_reason = res["status"] if res["status"] != "Success" else "ended off target or jumped"
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
                 return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}")
-            with _native_stdout_silenced():  # OMPL prints every invalid start state to stdout, breaking --json
+            for end in self._free_path_goals(goal_base, qpos)[:FREE_PATH_TRIES]:
+                with _native_stdout_silenced():  # OMPL prints every invalid start state to stdout, breaking --json
+                    res = self.planner.plan_qpos_to_qpos(
+                        [end], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
+                    )
+                if res["status"] == "Success" and _jump_free(res["position"], qpos):
+                    return PlanResult(True, res["position"], "", "rrt_connect")
+            with _native_stdout_silenced():  # mplib's own goal, where none of those could be reached
                 res = self.planner.plan_qpos_to_pose(
                     goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
                 )

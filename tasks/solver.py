@@ -104,7 +104,10 @@ def run_solver(
     base = env.unwrapped
     start = time.perf_counter()
     env.reset(seed=seed, options=options or {})
-    planner = planner or MotionPlanner.for_env(env)  # each plan loads the scene's current obstacles
+    if planner is None:
+        planner = MotionPlanner.for_env(env)
+    else:  # a planner reused across episodes must not check a solver's moves against the previous episode's scene
+        planner.set_obstacles(base.planning_obstacles())
     executor = SolverExecutor(env, planner, on_decision=on_decision)
     failure = ""
     try:

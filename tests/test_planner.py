@@ -4,9 +4,9 @@ import pytest
 import sapien
 
 import manilong_ms.tasks  # noqa: F401
-from manilong_ms.agents.planner import Box, MotionPlanner
+from manilong_ms.agents.planner import GOAL_MARGIN, Box, MotionPlanner
 from manilong_ms.tasks.sampling import top_down_quat
-from manilong_ms.tasks.solver import SolverExecutor, SolverFailed
+from manilong_ms.tasks.solver import SolverExecutor, SolverFailed, run_solver
 
 
 @pytest.fixture(scope="module")
@@ -67,33 +67,43 @@ def test_executor_raises_solver_failed_with_label(env, planner):
 
 
 def test_a_straight_line_never_leaves_the_joint_limits(planner, env):
-    """The line's IK steps follow the arm's joints wherever they go: a line that needs a joint past its limit
-    must fail (here joint 1's upper limit is moved to 0.05 rad above where it is, and the line turns the arm
-    0.1 m to its left, which turns joint 1 further)."""
+    """The line's IK steps follow the arm's joints; where one would pass its limit, the arm's redundancy takes up
+    what it cannot do, and a line that no joint configuration within the limits follows fails. The line turns the
+    arm 0.1 m to its left: with joint 1's upper limit 0.05 rad above where it is, the other joints turn it; with
+    every joint's upper limit there, nothing can."""
     qpos = _qpos(env)
     tcp = env.unwrapped.agent.tcp.pose
     left = sapien.Pose(tcp.p[0].numpy() + [0.0, 0.1, 0.0], tcp.q[0].numpy())
     goal = planner.planner.transform_goal_to_wrt_base(np.hstack([left.p, left.q]))
-    assert planner._plan_linear(qpos, goal).success
+    free = planner._plan_linear(qpos, goal)
+    assert free.success and free.path[:, 0].max() > qpos[0] + 0.05
     limits = planner.planner.joint_limits
     saved = limits.copy()
     try:
         limits[0, 1] = qpos[0] + 0.05
-        result = planner._plan_linear(qpos, goal)
+        around = planner._plan_linear(qpos, goal)
+        limits[:7, 1] = qpos[:7] + 0.05
+        blocked = planner._plan_linear(qpos, goal)
     finally:
         limits[:] = saved
-    assert not result.success and "joint limit" in result.reason
+    assert around.success and around.path[:, 0].max() <= qpos[0] + 0.05 + 1e-3
+    end = qpos.astype(np.float64).copy()
+    end[:7] = around.path[-1]
+    np.testing.assert_allclose(planner._ee_pose(end)[:3], goal[:3], atol=2e-3)
+    assert not blocked.success and "joint limit" in blocked.reason
 
 
 def test_a_path_that_winds_a_full_turn_joint_is_replanned_a_turn_back(planner, env):
     """mplib's RRT takes its goal's IK branch at random; a wrist wound past pi leaves no range for the straight
-    turns after it (TurnTap), so the same pose a turn back is planned instead."""
+    turns after it (TurnTap), so the same pose with the wound joints a turn back is planned instead."""
     qpos = _qpos(env)
     wound = qpos[:7].copy()
-    wound[6] = 2 * np.pi - 0.5  # the last joint: the same hand as at -0.5 rad
+    wound[4] = 2 * np.pi - 0.3  # joints 5 and 7 (full-turn joints): the same hand as at -0.3 and -0.5 rad
+    wound[6] = 2 * np.pi - 0.5
     path = np.linspace(qpos[:7], wound, 20)
     out = planner._unwound(path, qpos)
-    assert out[-1][6] == pytest.approx(-0.5, abs=1e-3) and np.allclose(out[-1][:6], wound[:6], atol=1e-3)
+    assert out[-1][4] == pytest.approx(-0.3, abs=1e-3) and out[-1][6] == pytest.approx(-0.5, abs=1e-3)
+    assert np.allclose(out[-1][[0, 1, 2, 3, 5]], wound[[0, 1, 2, 3, 5]], atol=1e-3)
     full = qpos.copy()
     full[:7] = out[-1]
     same = qpos.copy()
@@ -101,3 +111,34 @@ def test_a_path_that_winds_a_full_turn_joint_is_replanned_a_turn_back(planner, e
     a, b = planner._ee_pose(full), planner._ee_pose(same)  # x, y, z, qw, qx, qy, qz
     assert np.allclose(a[:3], b[:3], atol=1e-6) and abs(float(np.dot(a[3:], b[3:]))) == pytest.approx(1.0, abs=1e-6)
     assert planner._unwound(out, qpos) is out, "an unwound path is kept as it is"
+
+
+def test_a_planner_reused_for_another_episode_checks_moves_against_its_scene(env, planner):
+    """A solver checks whole move sequences with the planner before it moves (``skills.feasible``), so the
+    planner a solver is given must hold the new episode's obstacles, not those it was last used with."""
+    planner.set_obstacles([Box("stale", (0.1, 0.1, 0.1), sapien.Pose([0.3, 0.0, 0.1]))])
+    seen = []
+    run_solver(env, 1, on_decision=lambda label, collision: seen.append(dict(planner._boxes)), planner=planner)
+    assert seen and set(seen[0]) == {b.name for b in env.unwrapped.planning_obstacles()}
+
+
+def test_a_free_path_ends_on_the_nearest_ik_branch_with_range_left(planner, env):
+    """mplib's RRT takes its goal's IK branch at random (TurnTap's approach ended with the base a turn round and the
+    wrist at its limit). A free path's goal is the nearest configuration with ``GOAL_MARGIN`` left on every joint:
+    from a base wound to 0.2 rad of its limit, a configuration clear of the limits wins over staying wound (the
+    nearest), and the choice is the same every time."""
+    idx = planner.planner.move_group_joint_indices
+    lo, hi = planner.planner.joint_limits[idx, 0], planner.planner.joint_limits[idx, 1]
+    wound = _qpos(env).astype(np.float64)
+    wound[0] = hi[0] - 0.2
+    tcp = planner._ee_pose(wound)  # base frame: x, y, z, qw, qx, qy, qz
+    goals = planner._free_path_goals(tcp, wound)
+    assert goals and all(np.allclose(planner._ee_pose(np.r_[g, wound[7:]])[:3], tcp[:3], atol=1e-3) for g in goals)
+    assert any(np.abs(g - wound[:7]).max() < 1e-2 for g in goals), "the wound branch itself is one of the solutions"
+    assert np.minimum(goals[0] - lo, hi - goals[0]).min() >= GOAL_MARGIN and np.abs(goals[0] - wound[:7]).max() > 0.1
+    assert all(np.array_equal(a, b) for a, b in zip(goals, planner._free_path_goals(tcp, wound), strict=True))
+    start = _qpos(env).astype(np.float64)
+    goal = planner.planner.transform_goal_to_wrt_base(np.hstack([[0.05, 0.15, 0.15], top_down_quat(0.3)]))
+    goals = planner._free_path_goals(goal, start)
+    clear = [g for g in goals if np.minimum(g - lo, hi - g).min() >= GOAL_MARGIN]
+    assert clear and np.array_equal(goals[0], min(clear, key=lambda g: np.abs(g - start[:7]).sum()))
