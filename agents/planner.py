@@ -248,13 +248,20 @@ class MotionPlanner:
         for subset in subsets[:UNWIND_TRIES]:
             goal = end.copy()
             goal[list(subset)] -= np.sign(goal[list(subset)]) * 2 * np.pi
-            with _native_stdout_silenced():
-                res = self.planner.plan_qpos_to_qpos(
-                    [goal], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
-                )
-            if res["status"] == "Success" and _jump_free(res["position"], qpos):
-                return res["position"]
+            unwound = self._free_path_to(goal, qpos)
+            if unwound is not None:
+                return unwound
         return path
+
+    def _free_path_to(self, end: np.ndarray, qpos: np.ndarray) -> np.ndarray | None:
+        """An RRT-Connect path from ``qpos`` to the arm configuration ``end``, None when none is found in time or it
+        jumps."""
+        with _native_stdout_silenced():  # OMPL prints every invalid start state to stdout, breaking --json
+            res = self.planner.plan_qpos_to_qpos(
+                [end], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
+            )
+        ok = res["status"] == "Success" and _jump_free(res["position"], qpos)
+        return res["position"] if ok else None
 
     def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
         # ``max_joint_step`` is per IK sample (a centimetre apart), before time parameterisation
@@ -331,12 +338,9 @@ class MotionPlanner:
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
                 return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}")
             for end in self._free_path_goals(goal_base, qpos)[:FREE_PATH_TRIES]:
-                with _native_stdout_silenced():  # OMPL prints every invalid start state to stdout, breaking --json
-                    res = self.planner.plan_qpos_to_qpos(
-                        [end], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
-                    )
-                if res["status"] == "Success" and _jump_free(res["position"], qpos):
-                    return PlanResult(True, res["position"], "", "rrt_connect")
+                path = self._free_path_to(end, qpos)
+                if path is not None:
+                    return PlanResult(True, path, "", "rrt_connect")
             with _native_stdout_silenced():  # mplib's own goal, where none of those could be reached
                 res = self.planner.plan_qpos_to_pose(
                     goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True

@@ -52,7 +52,6 @@ JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
 
 
 def _chosen_tasks(tasks: list[str] | None, suite: str | None) -> list[str]:
-
     chosen = list(tasks or []) + (evaluated_tasks(suite) if suite else [])
     if not chosen:
         raise UsageError("give --tasks ID [ID ...] or --suite NAME")
@@ -95,7 +94,6 @@ def solve(
         seed: the first seed; the episodes use SEED .. SEED+EPISODES-1.
         json_out: print the report as JSON (success_rate, seconds_per_episode, failures).
     """
-
     env = make_demo_env(task)
     env.reset(seed=seed)
     planner = MotionPlanner.for_env(env)
@@ -150,7 +148,6 @@ def generate(
         point_clouds: store the fused point cloud of every decision frame (policies and training need them).
         video: also write an mp4 of each episode.
     """
-
     if (task is None) == (suite is None):
         raise UsageError("give exactly one of --task or --suite")
     if suite is not None:
@@ -197,7 +194,6 @@ def decompose(
         plot: write a timeline PNG of the first demo here.
         vlm_fallback: when the VLM gives no valid answer, fall back to the rules instead of failing.
     """
-
     files = [f for d in demo for f in (sorted(d.rglob("episode_??????.h5")) if d.is_dir() else [d])]
     if not files:
         raise DemoError(f"--demo: no demonstration files in {', '.join(map(str, demo))}")
@@ -270,7 +266,6 @@ def labels(
         plot: write both clouds with the region and a sample of correspondences to this PNG.
         json_out: print the labels as JSON.
     """
-
     if len(demo) != 2:
         raise UsageError(f"--demo: give exactly two demos (--demo A --demo B), got {len(demo)}")
     a, b = load_demo(demo[0]), load_demo(demo[1])
@@ -320,7 +315,6 @@ def demo(
         workers: evaluation worker processes (0: this process, which reuses the env that recorded the
             demonstration: for a few episodes faster than starting workers).
     """
-
     generate(task, num_demos=1, split="oneshot", out=out, video=True)
     split_dir = Path(out) / task / "oneshot"
     h5 = split_dir / f"{episode_name(0)}.h5"
@@ -360,7 +354,6 @@ def dataset(
         path: the dataset folder (made by 'manilong generate').
         replay_states: also reset each episode's task with its seed and compare the initial state.
     """
-
     if problem := missing_manifest(path):
         raise UsageError(f"PATH: {problem}")
     problems = check_dataset(path, replay_states=replay_states)
@@ -401,7 +394,6 @@ def train(
     Args:
         network: 'region', 'matcher', 'router', or 'all' (the three in sequence into OUT/<network>).
     """
-
     if problem := missing_manifest(cfg.data):
         raise UsageError(f"--data: {problem}")
     device = cfg.device.split(":")[0]
@@ -434,7 +426,6 @@ def validate(
         batch_size: default: the run's (the backbone voxelizes each batch on one grid, so batches of another size
             can change the last digits).
     """
-
     runs = [run] if (run / "config.json").exists() else [run / n for n in NETWORKS if (run / n).exists()]
     if not runs:
         raise CheckpointError(f"--run: {run} is not a run folder (no config.json) and holds none")
@@ -522,7 +513,6 @@ def diagnose(
         true_regions: the policy matches the oracle's ground-truth region of each demo frame instead of its own.
         workers: single-env worker processes (0: run in this process).
     """
-
     chosen = _chosen_tasks(tasks, suite)
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
     make = policy_factory(policy, PolicyOptions(checkpoint, positioning, estimator=matcher))
@@ -549,7 +539,6 @@ def report(
         runs: run folders written by 'manilong eval'; runs of one policy (say its SH and LH tasks) are merged.
         out: where report.md and the plots go (default: the first run folder).
     """
-
     print(render(runs, out or runs[0]))
 
 
@@ -573,7 +562,6 @@ COMMANDS = dict(
 def main(argv: list[str] | None = None) -> None:
     """The 'manilong' entry point; '--debug' anywhere (or MANILONG_DEBUG=1) shows tracebacks of refused
     commands."""
-
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("MANILONG_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]
