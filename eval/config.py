@@ -10,7 +10,15 @@ from typing import Annotated, Literal
 
 from manilong_ms.eval.evaluate import Demos, EvalRun
 from manilong_ms.eval.protocol import Protocol
-from manilong_ms.policy import DEFAULT_ESTIMATOR, POLICIES, Estimator, PolicyOptions, policy_factory
+from manilong_ms.policy import (
+    DEFAULT_ESTIMATOR,
+    DEFAULT_REGIONS,
+    POLICIES,
+    Estimator,
+    PolicyOptions,
+    RegionSource,
+    policy_factory,
+)
 from manilong_ms.usage import AtLeast, Exists, Output, Task
 
 Suite = Literal["sh", "lh", "lh-1", "lh-2", "lh-3", "slice", "all"]
@@ -52,6 +60,12 @@ class EvalConfig:
     matcher: Estimator = DEFAULT_ESTIMATOR
     """ManiLong-Shot's pose estimator: 'learned' (the paper's matcher and weighted Procrustes), 'registration'
     (geometric registration of the region) or 'hybrid' (registration where the learned matcher puts the region)"""
+    relative_moves: bool = True
+    """carry gripper-only and uncollision-checked demo motions relative to the live gripper (--no-relative-moves:
+    every action by its region, as the paper describes)"""
+    regions: RegionSource = DEFAULT_REGIONS
+    """where each demo frame's invariant region comes from: 'contact' (the segment of the frame's cloud where the
+    demo's motion leads) or 'network' (the region network, the paper's)"""
     videos: Annotated[int, AtLeast(0)] = 1
     """episodes per task written as mp4 (the first trials of seed 0), plus a first success and failure"""
     all_variations: bool = False
@@ -67,7 +81,9 @@ class EvalConfig:
         return Protocol(self.seeds, self.trials, self.budget, self.videos, self.all_variations)
 
     def policy_options(self) -> PolicyOptions:
-        return PolicyOptions(self.checkpoint, self.positioning, self.decompose, self.matcher)
+        return PolicyOptions(
+            self.checkpoint, self.positioning, self.decompose, self.matcher, self.relative_moves, self.regions
+        )
 
     def policy_config(self) -> dict:
         """What configures the policy, as ``results.json`` records it and the report groups runs by."""
@@ -77,6 +93,8 @@ class EvalConfig:
             positioning=self.positioning,
             decompose=self.decompose,
             matcher=self.matcher,
+            relative_moves=self.relative_moves,
+            regions=self.regions,
         )
 
     def as_json(self) -> dict:

@@ -32,7 +32,7 @@ from manilong_ms.eval.protocol import Protocol
 from manilong_ms.eval.run_folder import check_policy, claim_folder, finished
 from manilong_ms.eval.workers import Worker, episode_job, episode_runner
 from manilong_ms.observation import Observation, Segmentation
-from manilong_ms.policy.base import Action, Policy
+from manilong_ms.policy.base import CARRIES, Action, Policy
 from manilong_ms.policy.manilong import ManiLongShotPolicy
 from manilong_ms.policy.oracle import OraclePolicy
 from manilong_ms.tasks.registry import TASKS, short_name
@@ -94,7 +94,9 @@ class Shadowed(Policy):
             row.update(routed_step=None, translation_cm=None, rotation_deg=None, gripper_agrees=False)
         else:
             cm, deg = pose_error(mine.pose, action.pose, gripper_open)
+            carry = self.shadow.carry[mine.demo_step]
             row.update(
+                carry=carry,
                 routed_step=self.shadow_steps[mine.demo_step],
                 translation_cm=round(cm, 3),
                 rotation_deg=round(deg, 3),
@@ -113,7 +115,7 @@ class Shadowed(Policy):
                 cm, deg = min(errors, key=lambda e: e[0] + e[1] / 5)
             row.update(symmetric_translation_cm=round(cm, 3), symmetric_rotation_deg=round(deg, 3))
             registration = getattr(self.shadow, "last_registration", None)
-            if registration is not None and self.shadow.estimator != "learned":
+            if carry == "region" and registration is not None and self.shadow.estimator != "learned":
                 row.update(fitness=round(registration.fitness, 4), inlier_rmse_mm=round(1000 * registration.rmse, 3))
         self.decisions.append(row)
         self.shadow.follow(action)
@@ -164,6 +166,8 @@ def summarize_decisions(decisions: list[dict]) -> dict:
         all=_errors(decisions),
         routed_right=_errors(routed),
         per_phase={p: _errors([d for d in decisions if d["phase"] == p]) for p in STAGES},
+        # rows from before relative moves were carried by their region
+        by_carry={c: _errors([d for d in decisions if d.get("carry", "region") == c]) for c in CARRIES},
     )
 
 
@@ -225,6 +229,10 @@ def render_diagnosis(diagnosis: dict) -> str:
     def pose(e: dict) -> str:
         return f"{e['translation_cm_median']:.1f} / {e['rotation_deg_median']:.1f}" if e["decisions"] else "-"
 
+    def by_region(row: dict) -> str:
+        e = row.get("by_carry", {}).get("region", row["all"])  # diagnoses from before carried all by region
+        return f"{e['decisions']}: {e['symmetric_within_tolerance']:.2f}" if e["decisions"] else "0"
+
     cm, deg = TOLERANCE
     regions = "the oracle's ground-truth regions" if diagnosis["true_regions"] else "its predicted regions"
     lines = [
@@ -235,9 +243,12 @@ def render_diagnosis(diagnosis: dict) -> str:
         "the same pose relative to an unused object the task does not tell apart from it (``interchangeable``), "
         "counts as no error.",
         "",
-        f"| task | decisions | routing | pose | within | within, symmetric | routed right: pose | {' | '.join(STAGES)} "
-        "|",
-        "|---|---|---|---|---|---|---|" + "---|" * len(STAGES),
+        "by region: the decisions whose action was carried by its region (the others repeat the demo's motion from "
+        "the live gripper, ``policy.base.carried_by``), their count and share within, symmetric.",
+        "",
+        f"| task | decisions | routing | pose | within | within, symmetric | by region | routed right: pose | "
+        f"{' | '.join(STAGES)} |",
+        "|---|---|---|---|---|---|---|---|" + "---|" * len(STAGES),
     ]
     for task, row in diagnosis["tasks"].items():
         e = row["all"]
@@ -246,7 +257,7 @@ def render_diagnosis(diagnosis: dict) -> str:
         phases = " | ".join(pose(row["per_phase"][p]) for p in STAGES)
         lines.append(
             f"| {task} | {e['decisions']} | {row['routing_accuracy']:.2f} | {pose(e)} | {e['within_tolerance']:.2f} | "
-            f"{e['symmetric_within_tolerance']:.2f} | {pose(row['routed_right'])} | {phases} |"
+            f"{e['symmetric_within_tolerance']:.2f} | {by_region(row)} | {pose(row['routed_right'])} | {phases} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 import manilong_ms
-from manilong_ms.policy.base import DEFAULT_ESTIMATOR
+from manilong_ms.policy.base import DEFAULT_ESTIMATOR, DEFAULT_REGIONS
 
 RESULTS = Path(manilong_ms.__file__).resolve().parents[1] / "results"
 """the stored evaluation runs of a source checkout (absent from an installed wheel)"""
@@ -28,6 +28,7 @@ def stored_run(policy: str, task: str, results: Path = RESULTS) -> tuple[Path, d
         config = run.get("config", {})
         default = config.get("checkpoint", "default") == "default" and config.get("positioning", True)
         default = default and config.get("matcher", DEFAULT_ESTIMATOR) == DEFAULT_ESTIMATOR
+        default = default and config.get("relative_moves", True) and config.get("regions") == DEFAULT_REGIONS
         if default and config.get("decompose", "rules") == "rules" and task in run["tasks"]:
             return path.parent, run["tasks"][task]
     return None

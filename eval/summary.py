@@ -13,7 +13,7 @@ import torch
 import manilong_ms
 from manilong_ms.eval.protocol import TIMING, Protocol
 from manilong_ms.policy import PRIVILEGED
-from manilong_ms.policy.base import DEFAULT_ESTIMATOR
+from manilong_ms.policy.base import DEFAULT_ESTIMATOR, DEFAULT_REGIONS
 from manilong_ms.tasks.registry import get_task
 from manilong_ms.tracking import wandb_run
 
@@ -42,6 +42,10 @@ def run_label(results: dict) -> str:
         matcher = config.get("matcher", DEFAULT_ESTIMATOR)
         if matcher != DEFAULT_ESTIMATOR:
             name += f"-{matcher}"
+        name += "-no-relative-moves" * (config.get("relative_moves") is False)
+        regions = config.get("regions", DEFAULT_REGIONS)
+        if regions != DEFAULT_REGIONS:
+            name += f"-{regions}-regions"
     return f"{name} (privileged)" if results.get("privileged") else name
 
 

@@ -36,7 +36,14 @@ from manilong_ms.eval.report import ReportError, render
 from manilong_ms.eval.run_folder import RunFolderError, one_shot_demos
 from manilong_ms.frames import demo_signals
 from manilong_ms.labels import LabelError, label_pair
-from manilong_ms.policy import DEFAULT_ESTIMATOR, Estimator, PolicyOptions, policy_factory
+from manilong_ms.policy import (
+    DEFAULT_ESTIMATOR,
+    DEFAULT_REGIONS,
+    Estimator,
+    PolicyOptions,
+    RegionSource,
+    policy_factory,
+)
 from manilong_ms.tasks.registry import TASKS, UnknownTaskError, get_task
 from manilong_ms.tasks.solver import run_solver
 from manilong_ms.train.config import NETWORKS, TrainConfig
@@ -489,6 +496,8 @@ def diagnose(
     checkpoint: Annotated[Path | None, Exists("dir")] = None,
     positioning: bool = True,
     matcher: Estimator = DEFAULT_ESTIMATOR,
+    relative_moves: bool = True,
+    regions: RegionSource = DEFAULT_REGIONS,
     true_regions: bool = False,
     workers: Annotated[int, AtLeast(0)] = 1,
 ) -> None:
@@ -510,17 +519,25 @@ def diagnose(
         checkpoint: a folder holding region/, matcher/ and router/ runs (default: the committed tiny models).
         positioning: use the positioning network for post-contact regions.
         matcher: the pose estimator: 'learned', 'registration' or 'hybrid' (see 'manilong eval').
+        relative_moves: carry gripper-only and uncollision-checked demo motions relative to the live gripper
+            (--no-relative-moves: every action by its region).
+        regions: where each demo frame's region comes from: 'contact' or 'network' (see 'manilong eval').
         true_regions: the policy matches the oracle's ground-truth region of each demo frame instead of its own.
         workers: single-env worker processes (0: run in this process).
     """
     chosen = _chosen_tasks(tasks, suite)
     demos = {task: next(iter(one_shot_demos(data, task).values())) for task in chosen}
-    make = policy_factory(policy, PolicyOptions(checkpoint, positioning, estimator=matcher))
+    make = policy_factory(
+        policy,
+        PolicyOptions(checkpoint, positioning, estimator=matcher, relative_moves=relative_moves, regions=regions),
+    )
     config = dict(
         policy=policy,
         checkpoint=str(checkpoint) if checkpoint else "default",
         positioning=positioning,
         matcher=matcher,
+        relative_moves=relative_moves,
+        regions=regions,
     )
     result = run_diagnosis(policy, make, demos, out, Protocol(seeds, trials, budget), config, true_regions, workers)
     print(render_diagnosis(result))

@@ -64,6 +64,10 @@ class RegistrationConfig:
     """hypotheses whose fitness is within this of the best are equally good"""
     turn_cost: float = 0.05
     """metres of translation a radian of turn counts as when the least motion breaks a tie"""
+    min_segment: int = 32
+    """``contact_region``: a segment of fewer points is a fragment (a handle's few points), not an object"""
+    held_radius: float = 0.03
+    """``contact_region``: a segment with a point this near the closed gripper's TCP is what the hand holds"""
 
 
 @dataclass(frozen=True)
@@ -155,13 +159,41 @@ def candidate_places(
         clouds.append(live.select_by_index(np.flatnonzero(same).tolist()))
     places = []
     for cloud in clouds:
-        points = np.asarray(cloud.points)
-        labels = np.asarray(cloud.cluster_dbscan(cfg.segment_eps, min_points=5)) if len(points) else np.zeros(0)
+        points, labels = np.asarray(cloud.points), segment_labels(cloud, cfg)
         for label in range(int(labels.max(initial=-1)) + 1):
             segment = points[labels == label]
             if np.linalg.norm(np.ptp(segment, axis=0)) >= 0.5 * extent:
                 places.append(segment.mean(0))
     return places
+
+
+def segment_labels(pcd: o3d.geometry.PointCloud, cfg: RegistrationConfig) -> np.ndarray:
+    """Per point, its segment of the cloud (open3d's DBSCAN, ``segment_eps``), -1 for noise."""
+    return np.asarray(pcd.cluster_dbscan(cfg.segment_eps, min_points=5)) if len(pcd.points) else np.zeros(0, int)
+
+
+def contact_region(
+    xyz: np.ndarray,
+    contact: np.ndarray,
+    held_at: np.ndarray | None = None,
+    cfg: RegistrationConfig = RegistrationConfig(),
+) -> np.ndarray:
+    """A demo frame's invariant region from the demo's own motion: the segment of its cloud ``xyz`` (n, 3) nearest
+    to ``contact`` (3,), where the interaction the frame's motion leads to happens, of those with at least
+    ``min_segment`` points and not held (no point within ``held_radius`` of ``held_at``, the TCP while the gripper
+    is closed). Returns a mask (n,); all False when no segment qualifies."""
+    labels = segment_labels(_cloud(xyz, 0.0), cfg)
+    best, nearest = None, math.inf
+    for label in range(int(labels.max(initial=-1)) + 1):
+        points = xyz[labels == label]
+        if len(points) < cfg.min_segment:
+            continue
+        if held_at is not None and np.linalg.norm(points - held_at, axis=1).min() < cfg.held_radius:
+            continue
+        distance = float(np.linalg.norm(points - contact, axis=1).min())
+        if distance < nearest:
+            best, nearest = label, distance
+    return labels == best if best is not None else np.zeros(len(xyz), bool)
 
 
 def register_region(

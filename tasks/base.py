@@ -135,8 +135,9 @@ class ManiLongEnv(BaseEnv):
 
     interchangeable: ClassVar[tuple[str, ...]] = ()
     """fnmatch patterns of objects that the success conditions do not tell apart (StackBlocks' four target cubes:
-    any four stacked will do). ``manilong diagnose`` counts a pose relative to another object of the same pattern
-    that has not moved yet as good as the oracle's relative to its own."""
+    any four stacked will do; StackCups' cups 1 and 3, nested in either order). ``manilong diagnose`` counts a pose
+    relative to another object of the same pattern that has not moved yet as good as the oracle's relative to its
+    own."""
 
     @classmethod
     def interchangeable_with(cls, name: str, names: Iterable[str]) -> list[str]:

@@ -58,7 +58,9 @@ def test_the_registry_is_the_one_list_of_policies():
     with pytest.raises(ValueError, match="'replay' is already registered"):
         register_policy(type("Again", (ReplayPolicy,), {"name": "replay"}))
     make = policy_factory("manilong", PolicyOptions(positioning=False, estimator="learned"))
-    assert make.keywords == dict(positioning=False, decompose="rules", estimator="learned")
+    assert make.keywords == dict(
+        positioning=False, decompose="rules", estimator="learned", relative_moves=True, regions="contact"
+    )
     assert PolicyOptions().estimator == "registration", "ManiLong-Shot registers its regions unless told otherwise"
     with pytest.raises(TypeError, match="privileged"):
         OraclePolicy().act(None)

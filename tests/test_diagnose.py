@@ -76,14 +76,25 @@ def test_a_grasp_of_an_interchangeable_object_not_yet_used_is_no_error():
     assert [o for _, o in exchanged_references(grasp, "target_cube_0", stacked, start, task)] == ["target_cube_0"]
     held = dict(start, target_cube_0=at(0.1, 0.0) + [0, 0, 0.1, 0, 0, 0, 0])
     assert [o for _, o in exchanged_references(grasp, "target_cube_0", held, start, task)] == ["target_cube_0"]
-    assert TASKS["ManiLong-StackCups-v1"].interchangeable_with("cup_1", start | dict(cup_2=at(0, 0))) == []
+    # StackCups: cups 1 and 3 both go into cup 2, in either order; cup 2 is the base
+    assert TASKS["ManiLong-StackCups-v1"].interchangeable_with("cup_1", ["cup_1", "cup_2", "cup_3"]) == ["cup_3"]
+    assert TASKS["ManiLong-StackCups-v1"].interchangeable_with("cup_2", ["cup_1", "cup_2", "cup_3"]) == []
 
 
 def test_the_summary_separates_routing_from_matching(tmp_path):
-    def row(step, routed, cm, deg, phase="pre-contact"):
-        return dict(step=step, routed_step=routed, phase=phase, translation_cm=cm, rotation_deg=deg, gripper_agrees=1)
+    def row(step, routed, cm, deg, phase="pre-contact", carry="region"):
+        return dict(
+            step=step,
+            routed_step=routed,
+            phase=phase,
+            translation_cm=cm,
+            rotation_deg=deg,
+            gripper_agrees=1,
+            carry=carry,
+        )
 
-    decisions = [row(0, 0, 1.0, 5.0), row(1, 1, 3.0, 5.0), row(2, 5, 30.0, 90.0, "post-contact"), row(3, 3, 1.5, 30.0)]
+    decisions = [row(0, 0, 1.0, 5.0, carry="gripper"), row(1, 1, 3.0, 5.0), row(2, 5, 30.0, 90.0, "post-contact")]
+    decisions.append(row(3, 3, 1.5, 30.0))
     decisions.append(dict(row(4, None, None, None), gripper_agrees=False))  # the policy was done early
     s = summarize_decisions(decisions)
     assert s["routing_accuracy"] == pytest.approx(3 / 5) and s["gripper_agreement"] == pytest.approx(4 / 5)
@@ -92,10 +103,12 @@ def test_the_summary_separates_routing_from_matching(tmp_path):
     assert s["routed_right"]["decisions"] == 3 and s["routed_right"]["translation_cm_median"] == pytest.approx(1.5)
     assert s["per_phase"]["post-contact"]["rotation_deg_median"] == pytest.approx(90.0)
     assert s["per_phase"]["grasping"] == {"decisions": 0}
+    assert s["by_carry"]["region"]["decisions"] == 3 and s["by_carry"]["region"]["within_tolerance"] == 0.0
+    assert s["by_carry"]["gripper"]["within_tolerance"] == 1.0 and s["by_carry"]["hold"] == {"decisions": 0}
     _plot([dict(task="T", decisions_shadowed=decisions)], ["T"], tmp_path / "d.png")
     assert (tmp_path / "d.png").stat().st_size > 0
     text = render_diagnosis(dict(policy="manilong", true_regions=False, tasks={"T": s}))
-    assert "| T | 4 | 0.60 | 2.2 / 17.5 | 0.25 | 0.25 | 1.5 / 5.0 | 1.5 / 5.0 | - | 30.0 / 90.0 |" in text
+    assert "| T | 4 | 0.60 | 2.2 / 17.5 | 0.25 | 0.25 | 3: 0.00 | 1.5 / 5.0 | 1.5 / 5.0 | - | 30.0 / 90.0 |" in text
 
 
 @pytest.mark.slow
@@ -120,7 +133,7 @@ def test_a_diagnosis_shadows_the_oracle_and_resumes(oneshot_data, tmp_path):
     assert row["all"]["decisions"] == sum(ep["decisions"] for ep in episodes)
     executed = [a["gripper_open"] for a in episodes[-1]["actions"]]
     assert made[0].inputs == [True, *executed[:-1]], "the policy's gripper input is what was executed, not its own"
-    assert 0.0 <= row["routing_accuracy"] <= 1.0 and row["all"]["translation_cm_median"] > 0.0
+    assert 0.0 <= row["routing_accuracy"] <= 1.0 and row["by_carry"]["region"]["translation_cm_median"] > 0.0
     assert (out / "diagnosis.png").stat().st_size > 0
     assert (
         f"| {TASK} | {row['all']['decisions']} | {row['routing_accuracy']:.2f} |" in (out / "diagnosis.md").read_text()

@@ -353,9 +353,10 @@ def test_the_committed_slice_results_render(tmp_path):
     policies = ("manilong", "imop", "replay", "oracle")
     runs = [root / part / p for p in policies for part in ("slice-oneshot", "slice-oneshot-sh")]
     text = render(runs, tmp_path)
-    assert "| task | level | manilong-learned | imop | replay | oracle (privileged) | paper ManiLong-Shot |" in text
+    learned = "manilong-learned-no-relative-moves-network-regions"  # the paper's recipe
+    assert f"| task | level | {learned} | imop | replay | oracle (privileged) | paper ManiLong-Shot |" in text
     assert text.count("| ManiLong-") == 14, "7 tasks in the success table and 7 in the interactions table"
-    assert "Episodes per run: manilong-learned 875, imop 875, replay 875, oracle (privileged) 875" in text
+    assert f"Episodes per run: {learned} 875, imop 875, replay 875, oracle (privileged) 875" in text
     # the paper's means over the same three SH tasks: ManiLong-Shot, IMOP, RVT2, 3DDA, ARP
     assert "| **sh mean** | | 7.2 | 13.3 | 8.3 | 100.0 | 98.9 | 77.1 | 91.0 | 94.1 | 95.5 |" in text
 

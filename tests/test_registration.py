@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from manilong_ms.registration import RegistrationConfig, four_dof, register_region
+from manilong_ms.registration import RegistrationConfig, contact_region, four_dof, register_region
 
 
 def box_points(center, half, rng, n=600, yaw=0.0) -> np.ndarray:
@@ -150,3 +150,18 @@ def test_a_same_shape_object_of_another_colour_is_not_the_region():
     assert cm < 0.5 and result.fitness > 0.9, cm
     blind = register_region(region, region, live)  # without colours the nearer cube is as good a fit
     assert errors(blind.transform, truth, region.mean(0))[0] > 10.0
+
+
+def test_the_contact_region_is_the_whole_object_the_demos_motion_leads_to():
+    rng = np.random.default_rng(4)
+    target = box_points((0.0, 0.0, 0.02), (0.02, 0.02, 0.02), rng)
+    other = box_points((0.15, 0.0, 0.02), (0.02, 0.02, 0.02), rng)
+    fragment = np.array([0.0, -0.055, 0.02]) + rng.normal(0, 0.002, (6, 3))  # a handle's few points, nearest of all
+    xyz = np.concatenate([target, other, fragment])
+    on_target = np.arange(len(xyz)) < len(target)
+    contact = np.array([0.0, -0.045, 0.03])
+    assert np.array_equal(contact_region(xyz, contact), on_target), "not the fragment: the object beside it"
+    held = contact_region(xyz, contact, held_at=np.array([0.0, 0.0, 0.05]))
+    index = np.arange(len(xyz))
+    assert np.array_equal(held, (index >= len(target)) & (index < len(target) + len(other))), "the other box"
+    assert not contact_region(xyz[-6:], contact).any(), "no segment qualifies: no region"

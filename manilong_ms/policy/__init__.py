@@ -6,12 +6,15 @@ from collections.abc import Callable
 
 from manilong_ms.policy.base import (
     DEFAULT_ESTIMATOR,
+    DEFAULT_REGIONS,
     ESTIMATORS,
     POLICY_CLASSES,
+    REGION_SOURCES,
     Action,
     Estimator,
     Policy,
     PolicyOptions,
+    RegionSource,
     register_policy,
 )
 
@@ -34,13 +37,16 @@ def policy_factory(policy: str, options: PolicyOptions | None = None) -> Callabl
 
 __all__ = [
     "DEFAULT_ESTIMATOR",
+    "DEFAULT_REGIONS",
     "ESTIMATORS",
+    "REGION_SOURCES",
     "POLICIES",
     "PRIVILEGED",
     "Action",
     "Estimator",
     "Policy",
     "PolicyOptions",
+    "RegionSource",
     "policy_factory",
     "register_policy",
 ]

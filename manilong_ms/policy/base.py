@@ -21,6 +21,7 @@ from tensordict import TensorDict
 from manilong_ms.decompose import Phase
 from manilong_ms.demos import Demo
 from manilong_ms.frames import demo_frames
+from manilong_ms.geometry import poses_near
 from manilong_ms.observation import Observation, Segmentation
 
 
@@ -44,6 +45,12 @@ DEFAULT_ESTIMATOR: Estimator = "registration"
 """ManiLong-Shot's estimator unless ``--matcher`` says otherwise: on the unseen long-horizon tasks it puts far more
 decisions within tolerance than the learned matcher (results/README.md, the diagnosis)"""
 
+RegionSource = Literal["network", "contact"]
+REGION_SOURCES: tuple[str, ...] = RegionSource.__args__
+"""where a demo frame's invariant region comes from (``--regions``): the segment of the frame's cloud where the
+demo's motion leads (``registration.contact_region``), or the region network (the paper's)"""
+DEFAULT_REGIONS: RegionSource = "contact"
+
 PERCEPTION = ("region", "demo-routing", "routing", "matching", "procrustes", "registration")
 """the parts of a learned policy's perception that ``Policy.perception`` times"""
 IN_RESET = ("region", "demo-routing")
@@ -61,6 +68,8 @@ class PolicyOptions:
     positioning: bool = True
     decompose: str = "rules"
     estimator: str = DEFAULT_ESTIMATOR
+    relative_moves: bool = True
+    regions: str = DEFAULT_REGIONS
 
 
 POLICY_CLASSES: dict[str, type[Policy]] = {}
@@ -103,6 +112,52 @@ def demo_table(demo: Demo, phases: list[Phase] | None = None) -> TensorDict:
     """The demo's decision frames as one table (the same rows the training tables hold)."""
     rows = demo_frames(demo, 0, 0, validation=False, phases=phases)
     return TensorDict({k: torch.from_numpy(v) for k, v in rows.items()}, batch_size=[len(rows["step"])])
+
+
+Carry = Literal["hold", "gripper", "region"]
+"""how a demo frame's action is carried into the live scene (``carried_by``)"""
+CARRIES: tuple[str, ...] = Carry.__args__
+
+
+def carried_by(table: TensorDict) -> list[Carry]:
+    """Per demo frame, how its action A_k is carried into the live scene, read from the demo's own motion (its TCP
+    poses and collision flags, no ground truth): ``hold`` where only the gripper moves (A_k is the frame's own TCP
+    pose), ``gripper`` for a motion the demo made without collision checking (the short straight approach, lift,
+    pull, lower, retreat) or a turn of the hand in place (the TCP stays where it is): relative to the gripper, and
+    ``region`` for a planned, collision-checked motion: relative to the frame's invariant region. (Carried by the
+    gripper, a turn in place at the rest position lands where the rest position is, not wherever an object moved.)"""
+    actions, tcps = table["action"].double().numpy(), table["tcp"].double().numpy()
+    carry: list[Carry] = []
+    for action, tcp, collision in zip(actions, tcps, table["collision"].tolist(), strict=True):
+        if poses_near(action, tcp):
+            carry.append("hold")
+        elif not collision or poses_near(action, tcp, degrees=180.0):
+            carry.append("gripper")
+        else:
+            carry.append("region")
+    return carry
+
+
+def interaction_pose(table: TensorDict, carry: list[Carry], k: int) -> np.ndarray:
+    """Where the interaction that frame ``k``'s motion leads to happens, read from the demo: the TCP pose of the
+    next gripper-only frame if only motions without collision checking lie between (the planned approach, then the
+    straight descent to the grasp), else frame ``k``'s action pose."""
+    for j in range(k + 1, len(table) - 1):
+        if carry[j] == "hold":
+            return table["tcp"][j].double().numpy()
+        if bool(table["collision"][j]):
+            break
+    return table["action"][k].double().numpy()
+
+
+def relative_pose(carry: Carry, live_tcp: np.ndarray, demo_tcp: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """The live pose of a ``hold`` or ``gripper`` frame's action: the live TCP, or the demo's motion from its TCP
+    (``demo_tcp``) to ``action`` made from the live TCP: ``live_tcp demo_tcp^-1 action``."""
+    if carry == "hold":
+        return live_tcp
+    if carry == "gripper":
+        return live_tcp @ np.linalg.inv(demo_tcp) @ action
+    raise ValueError(f"a {carry!r} frame's action is carried by its region, not by the gripper")
 
 
 def observation_row(obs: Observation, gripper_open: bool, points: int) -> TensorDict:

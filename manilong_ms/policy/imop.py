@@ -2,7 +2,8 @@
 
 What makes it IMOP rather than ManiLong-Shot: its frames are the C2F-ARM / PerAct keyframes
 (``decompose.keyframes``: gripper changes and arm stops) instead of interaction phases, there is no positioning
-network (every frame's region comes from the contact head), and the demo's frames are taken in order, one per
+network (every frame's region comes from the contact head), every frame's action is carried by its region
+(no relative moves), and the demo's frames are taken in order, one per
 decision, as IMOP's released code does (no state routing); after the last one the policy is done. Region
 prediction, matching and the weighted Procrustes are ManiLong-Shot's (the same committed checkpoints).
 
@@ -41,7 +42,8 @@ class ImopPolicy(ManiLongShotPolicy):
     routes = False
 
     def __init__(self, region: Path | None = None, matcher: Path | None = None, device: str = "cpu"):
-        super().__init__(region, matcher, positioning=False, device=device, estimator="learned")  # IMOP's matcher
+        # IMOP's matcher, at every frame
+        super().__init__(region, matcher, positioning=False, device=device, estimator="learned", relative_moves=False)
         self.name = "imop"
 
     @classmethod

@@ -1,5 +1,17 @@
-"""The ManiLong-Shot policy: decompose the demo, predict every decision frame's invariant region once, then per live
-decision route to a demo step, match its region in the live cloud, and regress the pose by weighted Procrustes.
+"""The ManiLong-Shot policy: decompose the demo, find every decision frame's invariant region once, then per live
+decision route to a demo step, find its region in the live cloud, and carry the demo's action by that motion.
+
+Regions (``regions``): ``contact`` (the default) takes the segment of the frame's cloud nearest to where the demo's
+motion leads (``registration.contact_region``), ``network`` the region network's prediction (the paper's). The
+region is found in the live cloud by the pose estimator (``estimator``): geometric registration (the default), or
+the learned matcher and weighted Procrustes (the paper's).
+
+A routed frame's action is carried the way the demo moved (``base.carried_by``): a planned, collision-checked
+motion by its region, as above; a gripper-only frame holds the live TCP; a short motion the demo made without
+collision checking (approach, lift, pull, retreat) repeats the demo's motion from the live gripper. The last two
+need no perception: the object in the hand moves with the gripper, and registering a symmetric or same-shape
+region for a lift would swing it by the region's ambiguity. ``relative_moves=False`` (``--no-relative-moves``)
+carries every action by its region, as the paper describes.
 
 The demo's decision frames are its macro-steps. Phases come from the rule decomposer (or, with
 ``decompose="vlm"``, from the VLM through ``manilong_ms.vlm``, configured by its environment variables); they decide
@@ -31,24 +43,32 @@ from manilong_ms.models.routing import robot_state
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import (
     DEFAULT_ESTIMATOR,
+    DEFAULT_REGIONS,
     ESTIMATORS,
     PERCEPTION,
+    REGION_SOURCES,
     Action,
     Estimator,
     Policy,
     PolicyOptions,
+    RegionSource,
+    carried_by,
     demo_table,
+    interaction_pose,
     observation_row,
     register_policy,
+    relative_pose,
 )
-from manilong_ms.registration import RegionRegistration, RegistrationConfig, register_region
+from manilong_ms.registration import RegionRegistration, RegistrationConfig, contact_region, register_region
 from manilong_ms.vlm import VLMConfig, decompose_vlm
 
 MIN_REGION_POINTS = 16
 """a predicted region smaller than this is replaced by the region head's most probable points"""
-ORDER_PRIOR = 0.9
+ORDER_PRIOR = 0.99
 """routing's prior probability of the demo frame after the last executed one: the live episode walks through the
-demonstration, and the router's scores move it elsewhere only with strong evidence"""
+demonstration, and the router's scores move it elsewhere only with strong evidence (log-odds over about 8 nats
+against the next frame; at 0.9, 5.7 nats, the SH-trained router sent StackBlocks' later picks back to the first
+one's frames, results/README.md)"""
 EMPTY_GRASP_BELOW = 0.001
 """m: a gripper commanded closed whose fingers are nearer than this holds nothing (the grasp missed): closed on
 nothing they meet (0 m); on a cup's wall they stay 1.8 mm apart"""
@@ -75,12 +95,17 @@ class ManiLongShotPolicy(Policy):
         device: str = "cpu",
         estimator: Estimator = DEFAULT_ESTIMATOR,
         registration: RegistrationConfig | None = None,
+        relative_moves: bool = True,
+        regions: RegionSource = DEFAULT_REGIONS,
     ):
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown pose estimator {estimator!r}; they are {', '.join(ESTIMATORS)}")
+        if regions not in REGION_SOURCES:
+            raise ValueError(f"unknown region source {regions!r}; they are {', '.join(REGION_SOURCES)}")
         self.device = torch.device(device)
         self.positioning, self.decompose, self.vlm = positioning, decompose, vlm or VLMConfig()
         self.estimator, self.registration = estimator, registration or RegistrationConfig()
+        self.relative_moves, self.region_source = relative_moves, regions
         _, self.region_net, region_cfg = load_model(region or default_run("region"), device, "region")
         _, self.matcher_net, matcher_cfg = load_model(matcher or default_run("matcher"), device, "matcher")
         self.points = dict(region=region_cfg["points"], matcher=matcher_cfg["points"])
@@ -93,6 +118,10 @@ class ManiLongShotPolicy(Policy):
             self.name += "-vlm"
         if estimator != DEFAULT_ESTIMATOR:
             self.name += f"-{estimator}"
+        if not relative_moves:
+            self.name += "-no-relative-moves"
+        if regions != DEFAULT_REGIONS:
+            self.name += f"-{regions}-regions"
 
     @contextmanager
     def _timed(self, part: str) -> Iterator[None]:
@@ -114,6 +143,7 @@ class ManiLongShotPolicy(Policy):
         demo = self.frames(demo)
         phases = decompose_vlm(*demo_signals(demo), self.vlm).phases if self.decompose == "vlm" else None
         self.demo = demo_table(demo, phases)
+        self.carry = carried_by(self.demo) if self.relative_moves else ["region"] * len(self.demo)
         k = len(self.demo)
         self.steps = k
         cur = torch.arange(k - 1)
@@ -126,6 +156,8 @@ class ManiLongShotPolicy(Policy):
             top = prob.topk(MIN_REGION_POINTS, dim=1).indices
             small = masks.sum(1) < MIN_REGION_POINTS
             masks[small] = masks[small].scatter(1, top[small], True)
+            if self.region_source == "contact":
+                masks = self.contact_regions(masks)
         self.regions = masks
         if self.routes:
             with self._timed("demo-routing"):
@@ -134,6 +166,22 @@ class ManiLongShotPolicy(Policy):
                 self.route_steps = self.router_net.demo_steps(clouds, demo_state)
         self.decision, self.gripper_open, self.last_collision, self.last_step = 0, True, True, -1
         self.last_registration: RegionRegistration | None = None
+
+    def contact_regions(self, masks: torch.Tensor) -> torch.Tensor:
+        """The region of every frame carried by its region from the demo's motion (``registration.contact_region``);
+        a frame where no segment qualifies keeps the network's region of ``masks``."""
+        masks = masks.clone()
+        for k in range(len(masks)):
+            if self.carry[k] != "region":
+                continue
+            xyz = self.demo["xyz"][k, : masks.shape[1]].double().numpy()
+            tcp = self.demo["tcp"][k].double().numpy()[:3, 3]
+            held_at = tcp if self.demo["gripper_open"][k] < 0.5 else None
+            contact = interaction_pose(self.demo, self.carry, k)[:3, 3]
+            mask = contact_region(xyz, contact, held_at, self.registration)
+            if mask.any():
+                masks[k] = torch.from_numpy(mask)
+        return masks
 
     def route(self, obs: Observation) -> int | None:
         """The demo frame to imitate at this decision (None: the demo is done)."""
@@ -177,7 +225,13 @@ class ManiLongShotPolicy(Policy):
     def factory(cls, options: PolicyOptions) -> Callable[[], Policy]:
         runs = {n: Path(options.checkpoint) / n for n in ("region", "matcher", "router")} if options.checkpoint else {}
         return partial(
-            cls, **runs, positioning=options.positioning, decompose=options.decompose, estimator=options.estimator
+            cls,
+            **runs,
+            positioning=options.positioning,
+            decompose=options.decompose,
+            estimator=options.estimator,
+            relative_moves=options.relative_moves,
+            regions=options.regions,
         )
 
     @torch.no_grad()
@@ -189,9 +243,25 @@ class ManiLongShotPolicy(Policy):
         if k is None:
             return None
         self.decision += 1
+        action_k = self.demo["action"][k].double().numpy()
+        if self.carry[k] == "region":
+            target = self.region_pose(k, obs, action_k)
+        else:
+            target = relative_pose(self.carry[k], obs.tcp_pose, self.demo["tcp"][k].double().numpy(), action_k)
+        action = Action(
+            pose=target,
+            gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
+            collision=bool(self.demo["collision"][k]),
+            demo_step=k,
+        )
+        self.follow(action)
+        return action
+
+    def region_pose(self, k: int, obs: Observation, action_k: np.ndarray) -> np.ndarray:
+        """Demo frame ``k``'s action ``action_k`` carried by its region: where the estimator finds the region in the
+        live cloud."""
         pm = self.points["matcher"]
         collision = torch.tensor([self.last_collision])
-        action_k = self.demo["action"][k].double().numpy()
         learned = None
         if self.estimator != "registration":
             with self._timed("matching"):
@@ -207,14 +277,7 @@ class ManiLongShotPolicy(Policy):
         if self.estimator != "learned":
             with self._timed("registration"):
                 target = self.register(k, obs, learned).transform @ action_k
-        action = Action(
-            pose=target,
-            gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
-            collision=bool(self.demo["collision"][k]),
-            demo_step=k,
-        )
-        self.follow(action)
-        return action
+        return target
 
     def register(self, k: int, obs: Observation, learned: np.ndarray | None) -> RegionRegistration:
         """Geometric registration of demo frame ``k``'s predicted region onto the live cloud; ``learned`` (the

@@ -3,13 +3,12 @@ segmentation and object poses, then the same Procrustes and planner as ManiLong-
 the execution pipeline (perception removed), not a method; every report labels it as privileged.
 
 Per decision the demo's frames are taken in order (no routing), and frame k's action A_k (the TCP pose of frame
-k + 1) is carried into the live scene by the kind of motion the demo made:
+k + 1) is carried into the live scene by the kind of motion the demo made (``base.carried_by``, the rule
+ManiLong-Shot follows too):
 
 - a gripper-only frame (A_k is the frame's own TCP pose) keeps the live TCP where it is;
 - a motion without collision checking (the demo's short linear approach, lift, pull, lower, retreat) and a turn
-  of the hand in place (the TCP stays where it is, as in the drawer solvers' ready move at the rest position) are
-  relative to the gripper: A = TCP_live TCP_k^-1 A_k (carried by an object, a turn in place at the rest position
-  lands wherever that object moved, often out of reach);
+  of the hand in place are relative to the gripper: A = TCP_live TCP_k^-1 A_k;
 - a planned, collision-checked motion is relative to its invariant region: the segment of frame k nearest to
   where the interaction it leads to happens (the TCP of the next gripper-only frame, when only motions without
   collision checking lie between; otherwise A_k itself), leaving out what the gripper holds and the static table,
@@ -29,16 +28,18 @@ import numpy as np
 import torch
 
 from manilong_ms.demos import Demo, DemoError
-from manilong_ms.geometry import (
-    mutual_nearest,
-    pose_array_matrix,
-    pose_from_correspondence,
-    poses_near,
-    transform_points,
-)
+from manilong_ms.geometry import mutual_nearest, pose_array_matrix, pose_from_correspondence, transform_points
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
-from manilong_ms.policy.base import Action, Policy, demo_table, register_policy
+from manilong_ms.policy.base import (
+    Action,
+    Policy,
+    carried_by,
+    demo_table,
+    interaction_pose,
+    register_policy,
+    relative_pose,
+)
 
 STATIC_CLASSES = ("background", "table", "ground", "robot")
 RADIUS = 0.01
@@ -59,11 +60,7 @@ class OraclePolicy(Policy):
                 f"{demo.seed} lacks them at frames {missing[:5]} (recorded before they were kept: regenerate it)"
             )
         self.demo, self.table, self.decision = demo, demo_table(demo), 0
-        actions, tcps = self.table["action"].double().numpy(), self.table["tcp"].double().numpy()
-        self.gripper_only = [poses_near(a, t) for a, t in zip(actions, tcps, strict=True)]
-        """per frame: its action is its own TCP pose (only the gripper moves)"""
-        self.in_place = [poses_near(a, t, degrees=180.0) for a, t in zip(actions, tcps, strict=True)]
-        """per frame: its action leaves the TCP where it is (the gripper moves or the hand turns)"""
+        self.carry = carried_by(self.table)
         self.references: list[str] = []
         """per decision: what the action was carried by (``hold``, ``gripper``, or ``<segment>:<pairs|pose>``)"""
 
@@ -76,13 +73,11 @@ class OraclePolicy(Policy):
         self.decision += 1
         target = self.table["action"][k].double().numpy()
         collision = bool(self.table["collision"][k])
-        if self.gripper_only[k]:
-            pose, reference = obs.tcp_pose, "hold"
-        elif not collision or self.in_place[k]:
-            tcp = self.table["tcp"][k].double().numpy()
-            pose, reference = obs.tcp_pose @ np.linalg.inv(tcp) @ target, "gripper"
-        else:
+        if self.carry[k] == "region":
             pose, reference = self._carry_by_region(k, target, obs, seg)
+        else:
+            tcp = self.table["tcp"][k].double().numpy()
+            pose, reference = relative_pose(self.carry[k], obs.tcp_pose, tcp, target), self.carry[k]
         self.references.append(reference)
         return Action(
             pose=pose,
@@ -91,19 +86,10 @@ class OraclePolicy(Policy):
             demo_step=k,
         )
 
-    def contact(self, k: int) -> np.ndarray:
-        """Where the interaction that frame k's motion leads to happens: the TCP pose of the next gripper-only frame
-        if only motions without collision checking lie between, else frame k's action pose."""
-        for j in range(k + 1, len(self.table) - 1):
-            if self.gripper_only[j]:
-                return self.table["tcp"][j].double().numpy()
-            if bool(self.table["collision"][j]):
-                break
-        return self.table["action"][k].double().numpy()
-
     def region(self, k: int, live_names: set[str]) -> str:
-        """The ground-truth invariant region of frame k: the name of its segment nearest to ``contact(k)``."""
-        target = self.contact(k)
+        """The ground-truth invariant region of frame k: the name of its segment nearest to where the interaction it
+        leads to happens (``base.interaction_pose``)."""
+        target = interaction_pose(self.table, self.carry, k)
         frame = self.demo.decisions[k]
         held = held_objects(self.demo, frame["step"])
         best, best_distance = None, np.inf

@@ -67,6 +67,7 @@ class StackCupsEnv(ManiLongEnv):
     in_slice = True
     variation_names = COLOR_NAMES
     symmetries = {"cup_*": 0}
+    interchangeable = ("cup_[13]",)
 
     def _load_task(self, options: dict):
         self.cups = [build_cup(self.scene, f"cup_{k}") for k in (1, 2, 3)]

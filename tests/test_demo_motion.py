@@ -1,0 +1,105 @@
+"""What ManiLong-Shot reads from the demo's own motion: how each routed action is carried (``policy.base.carried_by``:
+gripper-only frames hold the live TCP, uncollision-checked motions repeat the demo's motion from the live gripper,
+planned motions go by the region; the oracle follows the same rule) and, with ``--regions contact``, each region
+(``registration.contact_region``)."""
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from manilong_ms.demos import load_demo
+from manilong_ms.geometry import pose_matrix, yaw_about
+from manilong_ms.observation import Observation
+from manilong_ms.policy.base import carried_by, relative_pose
+from manilong_ms.policy.oracle import OraclePolicy
+
+TASK = "ManiLong-CloseJar-v1"
+
+
+def _table(rows: list[tuple[np.ndarray, bool]]) -> TensorDict:
+    """A demo table of frames whose TCP is the identity, each with its action pose and collision flag."""
+    actions = torch.from_numpy(np.stack([a for a, _ in rows])).float()
+    return TensorDict(
+        dict(action=actions, tcp=torch.eye(4).repeat(len(rows), 1, 1), collision=torch.tensor([c for _, c in rows])),
+        batch_size=[len(rows)],
+    )
+
+
+def test_the_carry_rule_reads_the_demos_motion():
+    shifted = np.eye(4)
+    shifted[2, 3] = -0.05
+    turned = yaw_about(np.pi / 2, np.zeros(3), np.zeros(3))
+    table = _table([(np.eye(4), True), (shifted, False), (shifted, True), (turned, True)])
+    assert carried_by(table) == ["hold", "gripper", "region", "gripper"], "a turn in place goes with the gripper"
+    with pytest.raises(ValueError, match="region"):
+        relative_pose("region", np.eye(4), np.eye(4), shifted)
+
+
+@pytest.fixture(scope="module")
+def demo(oneshot_data):
+    return load_demo(oneshot_data(TASK) / TASK / "oneshot" / "episode_000000.h5")
+
+
+def _moved_observation(demo, k: int, T: np.ndarray) -> Observation:
+    """Demo frame ``k`` as a live observation of the scene and the arm moved by the rigid motion ``T``."""
+    frame, step = demo.decisions[k], demo.decisions[k]["step"]
+    tcp = pose_matrix(torch.from_numpy(demo.robot["tcp_pose"][step]).double()).numpy()
+    xyz = (frame["xyz"].astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+    return Observation(xyz, frame["rgb"], demo.robot["qpos"][step], T @ tcp, 0.08)
+
+
+@torch.no_grad()
+def test_a_relative_move_repeats_the_demos_motion_from_the_live_gripper_without_perception(demo):
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+
+    policy = ManiLongShotPolicy()
+    policy.reset(demo)
+    oracle = OraclePolicy()
+    oracle.reset(demo)
+    assert policy.carry == oracle.carry, "the method and the oracle carry the demo's frames alike"
+    assert {"hold", "gripper", "region"} <= set(policy.carry)
+    T = yaw_about(0.4, np.array([0.1, 0.0, 0.0]), np.array([0.13, -0.04, 0.0]))
+    for carry in ("gripper", "hold"):
+        k = policy.carry.index(carry)
+        policy.route = lambda obs, k=k: k
+        spent = {part: policy.perception[part] for part in ("matching", "registration")}
+        action = policy.act(_moved_observation(demo, k, T))
+        demo_pose = policy.demo["action" if carry == "gripper" else "tcp"][k].double().numpy()
+        assert np.allclose(action.pose, T @ demo_pose, atol=1e-5), f"a {carry} frame moves with the gripper"
+        assert action.gripper_open == bool(policy.demo["action_gripper_open"][k] > 0.5)
+        assert {part: policy.perception[part] for part in spent} == spent, "no region was matched for it"
+
+
+@torch.no_grad()
+def test_without_relative_moves_every_action_is_carried_by_its_region(demo):
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+
+    policy = ManiLongShotPolicy(relative_moves=False)
+    policy.reset(demo)
+    assert policy.name == "manilong-no-relative-moves" and set(policy.carry) == {"region"}
+    k = carried_by(policy.demo).index("gripper")
+    policy.route = lambda obs: k
+    policy.act(_moved_observation(demo, k, np.eye(4)))
+    assert policy.perception["registration"] > 0.0, "the gripper frame's region was registered"
+
+
+@torch.no_grad()
+def test_the_contact_regions_are_the_objects_the_demos_motions_work_on(demo):
+    """Read from the demo's cloud and motion alone, each region-carried frame's region is the object the
+    simulator's segmentation names for it (the oracle's ground truth), whole."""
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+
+    policy = ManiLongShotPolicy(regions="contact")
+    policy.reset(demo)
+    oracle = OraclePolicy()
+    oracle.reset(demo)
+    frames = [k for k in range(len(policy.regions)) if policy.carry[k] == "region"]
+    assert frames
+    for k in frames:
+        frame = demo.decisions[k]
+        name = oracle.region(k, set(frame["poses"]))
+        ids = [i for i, (n, _) in demo.id_map.items() if n == name]
+        truth = np.isin(frame["seg"][: policy.regions.shape[1]], ids)
+        mask = policy.regions[k].numpy()
+        assert (mask & truth).sum() / (mask | truth).sum() > 0.9, f"frame {k} ({frame['label']}): {name}"
