@@ -13,15 +13,17 @@ clustering and ICP.
    small or flat regions.
 3. **Refinement on the region**: ICP of the region alone from every place whose context fits about as well as
    the best, projected again.
-4. **Choice.** The region's fitness (the share of its points with a live point within ``inlier``) decides;
-   hypotheses within ``tie`` of the best are equal, as symmetric objects (a cube a quarter turn off, a cup at any
-   angle) and same-shape objects give. Of those, the ones whose inliers also match in colour (within ``tie`` of
-   the best colour fitness) are kept: a cube like the target's but of another colour is a worse fit. Colour
-   only breaks ties, as a task may give its other objects new colours in every layout (StackCups' cups 1 and 3).
-   Of what is left, the one that moves the region least wins (its translation plus ``turn_cost`` metres per
-   radian): least from the demo, or, given a ``prior`` (the policy passes the previous decision's motion when
-   this decision imitates the next demo frame: the same interaction goes on), least from where the prior puts
-   it, so that among same-shape objects the one the interaction started on stays chosen.
+4. **Choice.** The region's fitness (the share of its points with a live point within ``inlier``) decides; hypotheses
+   within ``tie`` of the best are equal, as symmetric objects (a cube a quarter turn off, a cup at any angle) and
+   same-shape objects give. A fit whose inliers are mostly of a colour that another object of the demo has, and the
+   region has not (``claimed``), is that other object and is dropped while another fit stands: StackCups' base cup
+   keeps its colour while the cups to pick get new ones. Of those left, the ones whose inliers also match in colour
+   (within ``tie`` of the best colour fitness) are kept: a cube like the target's but of another colour is a worse
+   fit. Colour only breaks ties, as a task may give its other objects new colours in every layout (StackCups' cups 1
+   and 3). Of what is left, the one that moves the region least wins (its translation plus ``turn_cost`` metres per
+   radian): least from the demo, or, given a ``prior`` (the policy passes the previous decision's motion when this
+   decision imitates the next demo frame: the same interaction goes on), least from where the prior puts it, so that
+   among same-shape objects the one the interaction started on stays chosen.
 """
 
 from __future__ import annotations
@@ -64,6 +66,9 @@ class RegistrationConfig:
     """hypotheses whose fitness is within this of the best are equally good"""
     turn_cost: float = 0.05
     """metres of translation a radian of turn counts as when the least motion breaks a tie"""
+    claimed: float = 0.5
+    """of equally good fits, one whose inliers are over this share of another demo object's colour (and not the
+    region's) is that object, and is dropped while another fit is not"""
     min_segment: int = 32
     """``contact_region``: a segment of fewer points is a fragment (a handle's few points), not an object"""
     held_radius: float = 0.03
@@ -100,19 +105,27 @@ class _Live:
         self.xyz, self.rgb = np.asarray(pcd.points), np.asarray(pcd.colors) if pcd.has_colors() else None
         self.tree = cKDTree(self.xyz)
 
-    def fitness(self, source: o3d.geometry.PointCloud, T: np.ndarray) -> tuple[float, float, float]:
-        """(fitness, colour fitness, inlier RMSE) of ``source`` moved by ``T``: the share of its points with a live
-        point within ``inlier``, the share whose live point also has its colour (0 without colours)."""
+    def fitness(
+        self, source: o3d.geometry.PointCloud, T: np.ndarray, claims: cKDTree | None = None
+    ) -> tuple[float, float, float, float]:
+        """(fitness, colour fitness, inlier RMSE, claimed) of ``source`` moved by ``T``: the share of its points with
+        a live point within ``inlier``, the share whose live point also has its colour (0 without colours), and the
+        share of inliers whose live point has instead a colour of ``claims`` (other demo objects' colours)."""
         xyz = np.asarray(source.points) @ T[:3, :3].T + T[:3, 3]
         distance, index = self.tree.query(xyz, distance_upper_bound=self.cfg.inlier)
         inlier = np.isfinite(distance)
         if not inlier.any():
-            return 0.0, 0.0, 0.0
+            return 0.0, 0.0, 0.0, 0.0
         same = np.zeros_like(inlier)
+        claimed = 0.0
         if self.rgb is not None and source.has_colors():
-            colors = np.asarray(source.colors)[inlier]
-            same[inlier] = np.linalg.norm(self.rgb[index[inlier]] - colors, axis=1) <= self.cfg.color
-        return float(inlier.mean()), float(same.mean()), float(np.sqrt(np.mean(distance[inlier] ** 2)))
+            live = self.rgb[index[inlier]]
+            same[inlier] = np.linalg.norm(live - np.asarray(source.colors)[inlier], axis=1) <= self.cfg.color
+            if claims is not None:
+                other = np.isfinite(claims.query(live, distance_upper_bound=self.cfg.color)[0])
+                claimed = float((other & ~same[inlier]).mean())
+        rmse = float(np.sqrt(np.mean(distance[inlier] ** 2)))
+        return float(inlier.mean()), float(same.mean()), rmse, claimed
 
 
 def four_dof(T: np.ndarray, pivot: np.ndarray) -> np.ndarray:
@@ -142,6 +155,19 @@ def _icp(source, target, T: np.ndarray, distance: float, pivot: np.ndarray) -> n
         _ICP.ICPConvergenceCriteria(1e-6, 1e-6, 30),
     )
     return four_dof(np.asarray(result.transformation), pivot)
+
+
+def _claims(
+    region: o3d.geometry.PointCloud, others_xyz: np.ndarray, others_rgb: np.ndarray, cfg: RegistrationConfig
+) -> cKDTree | None:
+    """The colours (0-1) of the demo's other objects (its points beyond ``context`` of the region) that are not the
+    region's own (none within ``color`` of a region point's), quantised; None when there are none."""
+    if not len(others_xyz):
+        return None
+    colors = np.unique(np.round(np.asarray(others_rgb, np.float64) / 255.0 * 16) / 16, axis=0)
+    own = cKDTree(np.asarray(region.colors))
+    colors = colors[~np.isfinite(own.query(colors, distance_upper_bound=cfg.color)[0])]
+    return cKDTree(colors) if len(colors) else None
 
 
 def candidate_places(
@@ -248,14 +274,17 @@ def register_region(
     best_context = max(h[0] for h in coarse)
     # refined: every place whose context fits about as well as the best, and the best fit
     equals = [h for h in coarse if h[0] >= best_context - cfg.tie]
+    claims = _claims(region, np.asarray(demo_xyz)[~near], np.asarray(demo_rgb)[~near], cfg) if colored else None
     hypotheses = []
     for context_fitness, T in [*equals, max(coarse, key=lambda h: h[0])]:
         T = _icp(region, live.pcd, T, cfg.fine_distance, pivot)
-        fitness, color, rmse = live.fitness(region, T)
-        hypotheses.append((fitness, color, context_fitness >= best_context - cfg.tie, rmse, T))
+        fitness, color, rmse, claimed = live.fitness(region, T, claims)
+        hypotheses.append((fitness, color, context_fitness >= best_context - cfg.tie, rmse, T, claimed))
     best = max(h[0] for h in hypotheses)
     equal = [h for h in hypotheses if h[0] >= best - cfg.tie and h[2]] or [max(hypotheses, key=lambda h: h[0])]
+    # a fit mostly of another demo object's colour is that object (StackCups' base cup keeps its colour)
+    equal = [h for h in equal if h[5] <= cfg.claimed] or equal
     best_color = max(h[1] for h in equal)  # of equally good fits, those of the region's colour
     equal = [h for h in equal if h[1] >= best_color - cfg.tie]
-    fitness, _, _, rmse, T = min(equal, key=lambda h: cost(h[4]))
+    fitness, _, _, rmse, T, _ = min(equal, key=lambda h: cost(h[4]))
     return RegionRegistration(transform=T, fitness=fitness, rmse=rmse, candidates=len(places))

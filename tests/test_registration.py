@@ -152,6 +152,27 @@ def test_a_same_shape_object_of_another_colour_is_not_the_region():
     assert errors(blind.transform, truth, region.mean(0))[0] > 10.0
 
 
+def test_a_same_shape_object_of_another_demo_objects_colour_is_that_object():
+    """StackCups: the cup to pick gets a new colour in every layout, the base cup keeps its own; the base, nearer
+    to where the picked cup was, is not the region, as its colour is another demo object's."""
+    rng = np.random.default_rng(6)
+    half = (0.02, 0.02, 0.02)
+    red, blue, green = np.array([200, 30, 30]), np.array([30, 40, 200]), np.array([30, 180, 40])
+    region = box_points([0.0, 0.0, 0.02], half, rng)
+    base = box_points([0.3, 0.0, 0.02], half, rng)
+    demo = np.concatenate([region, base])
+    demo_rgb = np.concatenate([np.tile(red, (len(region), 1)), np.tile(blue, (len(base), 1))])
+    picked, truth = moved(box_points([0.0, 0.0, 0.02], half, rng), 0.0, (-0.45, 0.1, 0.0), region.mean(0))
+    live_base, _ = moved(box_points([0.0, 0.0, 0.02], half, rng), 0.0, (0.2, 0.0, 0.0), region.mean(0))
+    live = np.concatenate([picked, live_base])
+    live_rgb = np.concatenate([np.tile(green, (len(picked), 1)), np.tile(blue, (len(live_base), 1))])
+    args = dict(region_rgb=demo_rgb[: len(region)], demo_rgb=demo_rgb, live_rgb=live_rgb)
+    result = register_region(region, demo, live, **args)
+    assert errors(result.transform, truth, region.mean(0))[0] < 0.5
+    unclaimed = register_region(region, demo, live, RegistrationConfig(claimed=1.0), **args)
+    assert errors(unclaimed.transform, truth, region.mean(0))[0] > 10.0, "else the least motion takes the base"
+
+
 def test_the_contact_region_is_the_whole_object_the_demos_motion_leads_to():
     rng = np.random.default_rng(4)
     target = box_points((0.0, 0.0, 0.02), (0.02, 0.02, 0.02), rng)
