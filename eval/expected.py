@@ -13,8 +13,8 @@ RESULTS = Path(manilong_ms.__file__).resolve().parents[1] / "results"
 """the stored evaluation runs of a source checkout (absent from an installed wheel)"""
 
 WHY = dict(
-    manilong="geometric registration of the tiny CPU-trained region network's regions: some drawer layouts, not the "
-    "stacking tasks",
+    manilong="the demo's motion carried from the live gripper, or by registering the segment it leads to: most "
+    "drawer layouts, a quarter of StackCups', no StackBlocks",
     imop="the IMOP recipe with the same tiny networks",
     replay="the demonstration's poses open loop: a floor, they miss on a new layout",
     oracle="privileged ground-truth perception: the ceiling of planning and execution",

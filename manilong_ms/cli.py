@@ -307,7 +307,7 @@ DEMO_POLICIES = ("manilong", "replay", "oracle")
 @checked
 def demo(
     out: Annotated[Path, Output()] = Path("demo_out"),
-    task: Annotated[str, Task()] = "ManiLong-StackBlocks-v1",
+    task: Annotated[str, Task()] = "ManiLong-TakeItemOutOfDrawer-v1",
     trials: Annotated[int, AtLeast(1)] = 3,
     workers: Annotated[int, AtLeast(0)] = 0,
 ) -> None:
