@@ -14,7 +14,7 @@ RESULTS = Path(manilong_ms.__file__).resolve().parents[1] / "results"
 
 WHY = dict(
     manilong="the demo's motion carried from the live gripper, or by registering the segment it leads to: most "
-    "drawer layouts, a quarter of StackCups', no StackBlocks",
+    "drawer layouts, a sixth of StackCups', one in 25 of StackBlocks'",
     imop="the IMOP recipe with the same tiny networks",
     replay="the demonstration's poses open loop: a floor, they miss on a new layout",
     oracle="privileged ground-truth perception: the ceiling of planning and execution",
@@ -28,7 +28,10 @@ def stored_run(policy: str, task: str, results: Path = RESULTS) -> tuple[Path, d
         config = run.get("config", {})
         default = config.get("checkpoint", "default") == "default" and config.get("positioning", True)
         default = default and config.get("matcher", DEFAULT_ESTIMATOR) == DEFAULT_ESTIMATOR
-        default = default and config.get("relative_moves", True) and config.get("regions") == DEFAULT_REGIONS
+        # the policies other than ManiLong-Shot record none of its options
+        default = (
+            default and config.get("relative_moves", True) and config.get("regions", DEFAULT_REGIONS) == DEFAULT_REGIONS
+        )
         if default and config.get("decompose", "rules") == "rules" and task in run["tasks"]:
             return path.parent, run["tasks"][task]
     return None

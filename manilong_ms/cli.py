@@ -302,12 +302,13 @@ def labels(
 
 
 DEMO_POLICIES = ("manilong", "replay", "oracle")
+DEMO_TASK = "ManiLong-TakeItemOutOfDrawer-v1"
 
 
 @checked
 def demo(
     out: Annotated[Path, Output()] = Path("demo_out"),
-    task: Annotated[str, Task()] = "ManiLong-TakeItemOutOfDrawer-v1",
+    task: Annotated[str, Task()] = DEMO_TASK,
     trials: Annotated[int, AtLeast(1)] = 3,
     workers: Annotated[int, AtLeast(0)] = 0,
 ) -> None:

@@ -166,6 +166,18 @@ def test_the_demo_evaluates_each_of_its_policies_and_says_what_to_expect(oneshot
     assert (out / "eval" / "report.md").exists() and "report:" in printed
 
 
+def test_every_demo_policy_has_a_stored_run_of_the_demo_task_and_the_learned_recipe_is_not_the_default():
+    from manilong_ms.cli import DEMO_POLICIES, DEMO_TASK
+    from manilong_ms.eval.expected import stored_run
+
+    for policy in DEMO_POLICIES:
+        found = stored_run(policy, DEMO_TASK)
+        assert found is not None, f"make demo would have nothing to compare {policy} with"
+    folder, _ = stored_run("manilong", DEMO_TASK)
+    config = json.loads((folder / "results.json").read_text())["config"]
+    assert (config["matcher"], config["regions"]) == ("registration", "contact"), folder
+
+
 @pytest.fixture(scope="module")
 def variation_data(tmp_path_factory):
     out = tmp_path_factory.mktemp("variations")
