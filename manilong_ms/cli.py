@@ -518,7 +518,8 @@ def diagnose(
         trials: layouts per seed.
         budget: decisions per episode (0: 25 short-horizon, 50 long-horizon).
         checkpoint: a folder holding region/, matcher/ and router/ runs (default: the committed tiny models).
-        positioning: use the positioning network for post-contact regions.
+        positioning: post-contact regions through the positioning network, and a held object (not the TCP) brought
+            where the demo's went (its offset in the live hand registered; --no-positioning: neither).
         matcher: the pose estimator: 'learned', 'registration' or 'hybrid' (see 'manilong eval').
         relative_moves: carry gripper-only and uncollision-checked demo motions relative to the live gripper
             (--no-relative-moves: every action by its region).

@@ -71,10 +71,23 @@ class RegistrationConfig:
     claimed: float = 0.5
     """of equally good fits, one whose inliers are over this share of another demo object's colour (and not the
     region's) is that object, and is dropped while another fit is not"""
+    region_eps: float = 0.025
+    """``contact_region``: DBSCAN's neighbourhood radius for the demo cloud's segments; wider than ``segment_eps``,
+    as the region network's 2048 demo points are sparser than the live cloud (at 2 cm a grocery box or the safe
+    falls apart into fragments)"""
     min_segment: int = 32
     """``contact_region``: a segment of fewer points is a fragment (a handle's few points), not an object"""
-    held_radius: float = 0.03
+    held_radius: float = 0.04
     """``contact_region``: a segment with a point this near the closed gripper's TCP is what the hand holds"""
+    grasp_fitness: float = 0.9
+    """``grasp_offset``: the least share of the demo's held points that must land on the live held object (a bulb
+    or a ring in the hand fits at 0.9-0.99; the shape sorter's small shapes at 0.4-0.9, and correcting those lost
+    more placements than it won)"""
+    grasp_offset: float = 0.01
+    """``grasp_offset``: metres; a larger offset in the hand is another grasp, not a slip"""
+    grasp_turn: float = 0.26
+    """``grasp_offset``: radians (15 deg); a larger turn in the hand is another grasp (a symmetric shape taken by
+    another face), not a slip"""
 
 
 @dataclass(frozen=True)
@@ -187,7 +200,7 @@ def candidate_places(
         clouds.append(live.select_by_index(np.flatnonzero(same).tolist()))
     places = []
     for cloud in clouds:
-        points, labels = np.asarray(cloud.points), segment_labels(cloud, cfg)
+        points, labels = np.asarray(cloud.points), segment_labels(cloud, cfg.segment_eps)
         for label in range(int(labels.max(initial=-1)) + 1):
             segment = points[labels == label]
             if np.linalg.norm(np.ptp(segment, axis=0)) >= 0.5 * extent:
@@ -195,9 +208,9 @@ def candidate_places(
     return places
 
 
-def segment_labels(pcd: o3d.geometry.PointCloud, cfg: RegistrationConfig) -> np.ndarray:
-    """Per point, its segment of the cloud (open3d's DBSCAN, ``segment_eps``), -1 for noise."""
-    return np.asarray(pcd.cluster_dbscan(cfg.segment_eps, min_points=5)) if len(pcd.points) else np.zeros(0, int)
+def segment_labels(pcd: o3d.geometry.PointCloud, eps: float) -> np.ndarray:
+    """Per point, its segment of the cloud (open3d's DBSCAN, neighbourhood radius ``eps``), -1 for noise."""
+    return np.asarray(pcd.cluster_dbscan(eps, min_points=5)) if len(pcd.points) else np.zeros(0, int)
 
 
 def contact_region(
@@ -210,18 +223,71 @@ def contact_region(
     to ``contact`` (3,), where the interaction the frame's motion leads to happens, of those with at least
     ``min_segment`` points and not held (no point within ``held_radius`` of ``held_at``, the TCP while the gripper
     is closed). Returns a mask (n,); all False when no segment qualifies."""
-    labels = segment_labels(_cloud(xyz, 0.0), cfg)
+    labels = segment_labels(_cloud(xyz, 0.0), cfg.region_eps)
     best, nearest = None, math.inf
     for label in range(int(labels.max(initial=-1)) + 1):
         points = xyz[labels == label]
-        if len(points) < cfg.min_segment:
-            continue
-        if held_at is not None and np.linalg.norm(points - held_at, axis=1).min() < cfg.held_radius:
+        if len(points) < cfg.min_segment or (held_at is not None and _holds(points, held_at, cfg)):
             continue
         distance = float(np.linalg.norm(points - contact, axis=1).min())
         if distance < nearest:
             best, nearest = label, distance
     return labels == best if best is not None else np.zeros(len(xyz), bool)
+
+
+def _holds(points: np.ndarray, tcp_at: np.ndarray, cfg: RegistrationConfig) -> bool:
+    return bool(np.linalg.norm(points - tcp_at, axis=1).min() < cfg.held_radius)
+
+
+def held_points(xyz: np.ndarray, tcp_at: np.ndarray, cfg: RegistrationConfig = RegistrationConfig()) -> np.ndarray:
+    """What the closed hand holds: the points of the cloud's segment (DBSCAN, ``segment_eps``) with a point within
+    ``held_radius`` of the TCP at ``tcp_at`` (3,); (0, 3) when none. Not downsampled: voxel centroids shift with
+    the grid by millimetres, as much as an insertion's play."""
+    points = np.asarray(xyz, np.float64)
+    labels = segment_labels(_cloud(points, 0.0), cfg.segment_eps)
+    for label in range(int(labels.max(initial=-1)) + 1):
+        segment = points[labels == label]
+        if _holds(segment, tcp_at, cfg):
+            return segment
+    return np.zeros((0, 3))
+
+
+def grasp_offset(
+    demo_xyz: np.ndarray,
+    demo_tcp: np.ndarray,
+    live_xyz: np.ndarray,
+    live_tcp: np.ndarray,
+    cfg: RegistrationConfig = RegistrationConfig(),
+) -> np.ndarray:
+    """Where the held object sits in the live hand against the demo's: ``D`` (4, 4) with, in the TCP's frame, live
+    object = ``D`` demo object, from point-to-plane ICP (6-DoF, from the identity) of the object's points in the demo
+    frame's cloud ``demo_xyz`` onto those in the live cloud ``live_xyz`` (TCP poses ``demo_tcp``, ``live_tcp``).
+    The identity when the hand holds nothing in either, when fewer than ``grasp_fitness`` of the demo's points land
+    on the live object, or when the offset exceeds ``grasp_offset`` metres / ``grasp_turn`` radians: another grasp
+    (a symmetric shape taken by another face) or another object, not a slip in the hand; a symmetric object needs no
+    turning back to the demo's grasp. A demo action ``A`` while holding becomes ``A D^-1``: the object, not the TCP,
+    goes where the demo's went."""
+    demo_held = held_points(demo_xyz, demo_tcp[:3, 3], cfg)
+    live_held = held_points(live_xyz, live_tcp[:3, 3], cfg)
+    if len(demo_held) < cfg.min_segment or len(live_held) < cfg.min_segment:
+        return np.eye(4)
+    source = _cloud(demo_held @ np.linalg.inv(demo_tcp)[:3, :3].T + np.linalg.inv(demo_tcp)[:3, 3], 0.0)
+    target = _cloud(live_held @ np.linalg.inv(live_tcp)[:3, :3].T + np.linalg.inv(live_tcp)[:3, 3], 0.0)
+    target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(16))
+    result = _ICP.registration_icp(
+        source,
+        target,
+        cfg.fine_distance,
+        np.eye(4),
+        _ICP.TransformationEstimationPointToPlane(),
+        _ICP.ICPConvergenceCriteria(1e-7, 1e-7, 50),
+    )
+    D = np.asarray(result.transformation)
+    fitness = _Live(target, cfg).fitness(source, D)[0]
+    turn = math.acos(float(np.clip((np.trace(D[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    if fitness < cfg.grasp_fitness or np.linalg.norm(D[:3, 3]) > cfg.grasp_offset or turn > cfg.grasp_turn:
+        return np.eye(4)
+    return D
 
 
 def register_region(

@@ -10,8 +10,9 @@ from tensordict import TensorDict
 
 from manilong_ms.demos import load_demo
 from manilong_ms.geometry import pose_matrix, yaw_about
+from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation
-from manilong_ms.policy.base import carried_by, relative_pose
+from manilong_ms.policy.base import carried_by, demo_table, relative_pose
 from manilong_ms.policy.oracle import OraclePolicy
 
 TASK = "ManiLong-CloseJar-v1"
@@ -103,3 +104,34 @@ def test_the_contact_regions_are_the_objects_the_demos_motions_work_on(demo):
         truth = np.isin(frame["seg"][: policy.regions.shape[1]], ids)
         mask = policy.regions[k].numpy()
         assert (mask & truth).sum() / (mask | truth).sum() > 0.9, f"frame {k} ({frame['label']}): {name}"
+
+
+@torch.no_grad()
+def test_positioning_brings_the_held_object_not_the_tcp_where_the_demos_went(demo):
+    """A frame carried by its region while the hand holds the lid, which sits in the live hand 3.7 mm and 4.6 deg
+    off the demo's: with positioning the action is the demo's corrected by that slip (``registration.grasp_offset``),
+    so that the lid, not the TCP, goes where the demo's went; without, the TCP goes where the demo's went."""
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+
+    carry = carried_by(demo_table(demo))
+    k = next(j for j, c in enumerate(carry) if c == "region" and held_objects(demo, demo.decisions[j]["step"]))
+    obs = _moved_observation(demo, k, np.eye(4))
+    (name,) = held_objects(demo, demo.decisions[k]["step"])
+    held = np.isin(demo.decisions[k]["seg"], [i for i, (n, _) in demo.id_map.items() if n == name])
+    slip = yaw_about(0.08, np.zeros(3), np.array([0.003, -0.002, 0.001]))
+    moved = obs.tcp_pose @ slip @ np.linalg.inv(obs.tcp_pose)
+    slipped = obs.xyz.astype(np.float64)
+    slipped[held] = slipped[held] @ moved[:3, :3].T + moved[:3, 3]
+    slipped_obs = Observation(slipped.astype(np.float32), obs.rgb, obs.qpos, obs.tcp_pose, 0.0)
+    poses = {}
+    for positioning in (True, False):
+        policy = ManiLongShotPolicy(positioning=positioning)
+        policy.reset(demo)
+        policy.route = lambda obs: k
+        for case, live in (("still", obs), ("slipped", slipped_obs)):
+            policy.gripper_open = False
+            poses[positioning, case] = policy.act(live).pose
+    corrected = poses[False, "slipped"] @ np.linalg.inv(slip)
+    assert np.abs(poses[True, "slipped"][:3, 3] - corrected[:3, 3]).max() < 1e-3, "the slip is taken out"
+    assert np.abs(poses[True, "slipped"][:3, :3] - corrected[:3, :3]).max() < 0.01
+    assert np.abs(poses[True, "still"][:3, 3] - poses[False, "still"][:3, 3]).max() < 1e-3, "no slip, no correction"

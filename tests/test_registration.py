@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from manilong_ms.registration import RegistrationConfig, contact_region, four_dof, register_region
+from manilong_ms.geometry import yaw_about
+from manilong_ms.registration import RegistrationConfig, contact_region, four_dof, grasp_offset, register_region
 
 
 def box_points(center, half, rng, n=600, yaw=0.0) -> np.ndarray:
@@ -186,3 +187,44 @@ def test_the_contact_region_is_the_whole_object_the_demos_motion_leads_to():
     index = np.arange(len(xyz))
     assert np.array_equal(held, (index >= len(target)) & (index < len(target) + len(other))), "the other box"
     assert not contact_region(xyz[-6:], contact).any(), "no segment qualifies: no region"
+
+
+def test_a_sparsely_sampled_object_is_one_region_not_fragments():
+    """The demo's 2048 points space a grocery box's faces about 2 cm apart: at ``region_eps`` it is one segment,
+    where the live cloud's tighter ``segment_eps`` breaks it into noise and the dense object beside it is taken."""
+    rng = np.random.default_rng(5)
+    grid = np.arange(-0.066, 0.067, 0.022)
+    sparse = np.array([(x, y, 0.1) for x in grid for y in grid])  # a top face, points 2.2 cm apart
+    dense = box_points((0.2, 0.0, 0.02), (0.02, 0.02, 0.02), rng)
+    xyz = np.concatenate([sparse, dense])
+    contact = np.array([0.0, 0.0, 0.12])
+    region = contact_region(xyz, contact)
+    assert not region[len(sparse) :].any() and region[: len(sparse)].mean() > 0.9, "the sparse box, (nearly) whole"
+    fine = contact_region(xyz, contact, cfg=RegistrationConfig(region_eps=0.02))
+    assert np.array_equal(fine, np.arange(len(xyz)) >= len(sparse)), "at 2 cm the box is noise"
+
+
+def _held_scene(in_hand: np.ndarray, tcp: np.ndarray, rng) -> np.ndarray:
+    """A box held 2 cm below the TCP (its pose ``tcp`` (4, 4)), placed in the hand by ``in_hand`` (TCP frame), and a
+    box on the table far from the hand."""
+    held = box_points((0.0, 0.0, 0.02), (0.015, 0.025, 0.02), rng, n=1500)
+    held = held @ in_hand[:3, :3].T + in_hand[:3, 3]
+    other = box_points((0.3, 0.2, 0.02), (0.03, 0.03, 0.03), rng)
+    return np.concatenate([held @ tcp[:3, :3].T + tcp[:3, 3], other])
+
+
+def test_the_grasp_offset_is_where_the_held_object_sits_in_the_live_hand_against_the_demos():
+    rng = np.random.default_rng(6)
+    demo_tcp = yaw_about(0.3, np.zeros(3), np.array([0.1, 0.0, 0.3]))
+    live_tcp = yaw_about(-1.1, np.zeros(3), np.array([-0.2, 0.15, 0.25]))
+    slip = yaw_about(0.08, np.zeros(3), np.array([0.003, -0.002, 0.001]))  # 4.6 deg and 3.7 mm in the hand
+    demo = _held_scene(np.eye(4), demo_tcp, rng)
+    D = grasp_offset(demo, demo_tcp, _held_scene(slip, live_tcp, rng), live_tcp)
+    assert errors(D, slip, np.zeros(3))[0] < 0.05 and errors(D, slip, np.zeros(3))[1] < 0.5
+    same = grasp_offset(demo, demo_tcp, _held_scene(np.eye(4), live_tcp, rng), live_tcp)
+    assert errors(same, np.eye(4), np.zeros(3))[0] < 0.05, "the same grasp, other points: no offset"
+
+    empty = np.concatenate([demo[1500:], demo[1500:] + 0.001])  # the hand holds nothing
+    assert np.array_equal(grasp_offset(empty, demo_tcp, empty, live_tcp), np.eye(4))
+    far = yaw_about(0.0, np.zeros(3), np.array([0.0, 0.0, 0.03]))  # another object, not a slip
+    assert np.array_equal(grasp_offset(demo, demo_tcp, _held_scene(far, live_tcp, rng), live_tcp), np.eye(4))

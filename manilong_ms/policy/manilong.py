@@ -11,7 +11,9 @@ motion by its region, as above; a gripper-only frame holds the live TCP; a short
 collision checking (approach, lift, pull, retreat) repeats the demo's motion from the live gripper. The last two
 need no perception: the object in the hand moves with the gripper, and registering a symmetric or same-shape
 region for a lift would swing it by the region's ambiguity. ``relative_moves=False`` (``--no-relative-moves``)
-carries every action by its region, as the paper describes.
+carries every action by its region, as the paper describes. With ``positioning``, a frame carried by its region
+while the hand holds something brings the held object, not the TCP, where the demo's went
+(``registration.grasp_offset``).
 
 The demo's decision frames are its macro-steps. Phases come from the rule decomposer (or, with
 ``decompose="vlm"``, from the VLM through ``manilong_ms.vlm``, configured by its environment variables); they decide
@@ -59,7 +61,13 @@ from manilong_ms.policy.base import (
     register_policy,
     relative_pose,
 )
-from manilong_ms.registration import RegionRegistration, RegistrationConfig, contact_region, register_region
+from manilong_ms.registration import (
+    RegionRegistration,
+    RegistrationConfig,
+    contact_region,
+    grasp_offset,
+    register_region,
+)
 from manilong_ms.vlm import VLMConfig, decompose_vlm
 
 MIN_REGION_POINTS = 16
@@ -277,6 +285,13 @@ class ManiLongShotPolicy(Policy):
         if self.estimator != "learned":
             with self._timed("registration"):
                 target = self.register(k, obs, learned).transform @ action_k
+        if self.positioning and not self.gripper_open and self.demo["gripper_open"][k] < 0.5:
+            with self._timed("registration"):
+                demo_tcp = self.demo["tcp"][k].double().numpy()
+                offset = grasp_offset(
+                    self.demo["xyz"][k].double().numpy(), demo_tcp, obs.xyz, obs.tcp_pose, self.registration
+                )
+            target = target @ np.linalg.inv(offset)
         return target
 
     def register(self, k: int, obs: Observation, learned: np.ndarray | None) -> RegionRegistration:
