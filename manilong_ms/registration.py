@@ -5,9 +5,10 @@ clustering and ICP.
 1. **Candidates wherever the object moved.** Where the region was in the demo, and the centroid of every live
    segment (open3d's DBSCAN, of the whole cloud and of the live points of the region's median colour) whose
    extent could hold the region. At each, the demo's context (its cloud within ``context`` of the region, the
-   region included, downsampled to ``context_voxel``) is started under ``yaws`` turns about the vertical and
-   brought onto the live cloud by point-to-point ICP: the context, not the bare region, so that same-shape objects
-   differ by what lies around them. Of a place's turns, the best fits, and of those the least turn, stand for the place.
+   region included, downsampled to ``context_voxel``, or coarser down to ``context_points``) is started under
+   ``yaws`` turns about the vertical and brought onto the live cloud by point-to-point ICP: the context, not the
+   bare region, so that same-shape objects differ by what lies around them. Of a place's turns, the best fits, and
+   of those the least turn, stand for the place.
 2. **4 degrees of freedom.** Table-top objects move by a turn about the vertical and a translation; every ICP
    result is projected onto that (its yaw kept, the region's centroid where ICP put it). Free 6-DoF fits flip
    small or flat regions.
@@ -48,6 +49,9 @@ class RegistrationConfig:
     """both clouds are voxel-downsampled to this before registration"""
     context_voxel: float = 0.02
     """the context is downsampled to this for the coarse ICP (its turns at every place cost most of the time)"""
+    context_points: int = 400
+    """and coarser (by 1.25x steps) while it has more points than this: a region that is a whole chest of drawers
+    has some 1700 points at 2 cm, and its coarse turns took 4x the time"""
     context: float = 0.05
     """the demo points within this of the region form its context"""
     segment_eps: float = 0.02
@@ -316,11 +320,13 @@ def register_region(
         np.asarray(demo_xyz, np.float64), distance_upper_bound=cfg.context
     )
     near = np.isfinite(distance)
-    context = _cloud(
-        np.concatenate([region_xyz, np.asarray(demo_xyz)[near]]),
-        cfg.context_voxel,
-        np.concatenate([region_rgb, np.asarray(demo_rgb)[near]]) if colored else None,
-    )
+    context_xyz = np.concatenate([region_xyz, np.asarray(demo_xyz)[near]])
+    context_rgb = np.concatenate([region_rgb, np.asarray(demo_rgb)[near]]) if colored else None
+    voxel = cfg.context_voxel
+    context = _cloud(context_xyz, voxel, context_rgb)
+    while len(context.points) > cfg.context_points:
+        voxel *= 1.25
+        context = _cloud(context_xyz, voxel, context_rgb)
     live = _Live(_cloud(live_xyz, cfg.voxel, live_rgb if colored else None), cfg)
     if places is None:
         places = [pivot, *candidate_places(live.pcd, region, cfg)]
