@@ -167,6 +167,7 @@ def test_imop_steps_through_the_keyframes_in_order_and_then_stops(demos):
     imop = ImopPolicy()
     assert imop.name == "imop" and not hasattr(imop, "router_net") and not imop.positioning
     assert imop.estimator == "learned", "the IMOP recipe matches with the learned matcher"
+    assert imop.region_source == "network", "and takes its regions from the region network"
     imop.reset(demo)
     env.reset(seed=5, options=demo.reset_options)
     obs, _ = env.unwrapped.observe()

@@ -42,8 +42,16 @@ class ImopPolicy(ManiLongShotPolicy):
     routes = False
 
     def __init__(self, region: Path | None = None, matcher: Path | None = None, device: str = "cpu"):
-        # IMOP's matcher, at every frame
-        super().__init__(region, matcher, positioning=False, device=device, estimator="learned", relative_moves=False)
+        # IMOP's region network and matcher, at every frame
+        super().__init__(
+            region,
+            matcher,
+            positioning=False,
+            device=device,
+            estimator="learned",
+            relative_moves=False,
+            regions="network",
+        )
         self.name = "imop"
 
     @classmethod
