@@ -275,8 +275,9 @@ def grasp_offset(
     live_held = held_points(live_xyz, live_tcp[:3, 3], cfg)
     if len(demo_held) < cfg.min_segment or len(live_held) < cfg.min_segment:
         return np.eye(4)
-    source = _cloud(demo_held @ np.linalg.inv(demo_tcp)[:3, :3].T + np.linalg.inv(demo_tcp)[:3, 3], 0.0)
-    target = _cloud(live_held @ np.linalg.inv(live_tcp)[:3, :3].T + np.linalg.inv(live_tcp)[:3, 3], 0.0)
+    to_demo_hand, to_live_hand = np.linalg.inv(demo_tcp), np.linalg.inv(live_tcp)
+    source = _cloud(demo_held @ to_demo_hand[:3, :3].T + to_demo_hand[:3, 3], 0.0)
+    target = _cloud(live_held @ to_live_hand[:3, :3].T + to_live_hand[:3, 3], 0.0)
     target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(16))
     result = _ICP.registration_icp(
         source,
