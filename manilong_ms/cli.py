@@ -147,7 +147,8 @@ def generate(
         suite: 100 training demos of each short-horizon task of the suite and one one-shot demo (with the
             evaluation seeds) of each task it evaluates; 'slice' (the vertical slice) evaluates only its long-horizon
             tasks; 'sh', 'lh', 'lh-1', 'lh-2', 'lh-3' by level; 'all'.
-        num_demos: episodes to record (default: 10 of train, 1 of oneshot, one per variation of variations).
+        num_demos: episodes to record (default: 10 of train, 1 of oneshot, one per variation of variations); for a
+            suite, the training demos of each of its short-horizon tasks (default 100).
         split: 'train' (training demos), 'oneshot' (the demonstration evaluations imitate) or 'variations'
             (episode k shows variation k).
         out: dataset folder; episodes go to OUT/<task>/<split>/episode_<k>.h5|.json.
@@ -158,9 +159,9 @@ def generate(
     if (task is None) == (suite is None):
         raise UsageError("give exactly one of --task or --suite")
     if suite is not None:
-        if num_demos is not None:
-            raise UsageError("--num-demos: a suite has fixed counts; give --task to choose a count")
-        plan = suite_plan(suite)
+        if split != "train":
+            raise UsageError(f"--split {split}: a suite records its own splits; give --task to record one split")
+        plan = suite_plan(suite) if num_demos is None else suite_plan(suite, train_demos=num_demos)
     else:
         variations = get_task(task).info().num_variations
         count = num_demos if num_demos is not None else {"train": 10, "oneshot": 1, VARIATIONS: variations}[split]

@@ -226,11 +226,11 @@ def file_sha256(path: Path) -> str:
 
 
 def write_manifest(out: Path, plan: Plan, results: dict, point_clouds: bool, seconds: float) -> dict:
-    """Writes ``out/manifest.json`` from the files on disk (sizes, checksums) and the generation results."""
+    """Writes ``out/manifest.json`` from the files on disk (sizes, checksums) and the generation results. Splits an
+    earlier manifest lists and ``plan`` does not are kept, so datasets can be built up one task at a time."""
 
     old = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).exists() else {}
-    tasks: dict = {}
-    total_bytes = 0
+    tasks: dict = old.get("tasks", {})
     for job in plan.jobs:
         split_dir = out / job.task / job.split
         info = tasks.setdefault(job.task, dict(level=get_task(job.task).level, splits={}))
@@ -242,7 +242,6 @@ def write_manifest(out: Path, plan: Plan, results: dict, point_clouds: bool, sec
             for ext in ("h5", "json"):
                 p = split_dir / f"{episode_name(k)}.{ext}"
                 files[ext] = dict(path=str(p.relative_to(out)), bytes=p.stat().st_size, sha256=file_sha256(p))
-                total_bytes += files[ext]["bytes"]
             seed = json.loads((split_dir / f"{episode_name(k)}.json").read_text())["episodes"][0]["episode_seed"]
             res = results.get((job.task, job.split, k), {})
             episodes.append(
@@ -259,6 +258,7 @@ def write_manifest(out: Path, plan: Plan, results: dict, point_clouds: bool, sec
     for task, n in plan.eval_episodes.items():
         info = tasks.setdefault(task, dict(level=get_task(task).level, splits={}))
         info["splits"]["eval"] = dict(requested=n, seeds=[episode_seed("eval", k) for k in range(n)])
+    episodes = [e for t in tasks.values() for p in t["splits"].values() for e in p.get("episodes", [])]
     now = datetime.now(timezone.utc).isoformat(timespec="seconds")
     manifest = dict(
         format=FORMAT,
@@ -269,8 +269,8 @@ def write_manifest(out: Path, plan: Plan, results: dict, point_clouds: bool, sec
         point_clouds=point_clouds,
         split_seed_offsets=SPLIT_OFFSETS,
         attempt_stride=ATTEMPT_STRIDE,
-        total_bytes=total_bytes,
-        num_episodes=sum(len(p["episodes"]) for t in tasks.values() for p in t["splits"].values() if "episodes" in p),
+        total_bytes=sum(f["bytes"] for e in episodes for f in e["files"].values()),
+        num_episodes=len(episodes),
         tasks=tasks,
     )
     atomic_write_text(out / MANIFEST, json.dumps(manifest, indent=2))

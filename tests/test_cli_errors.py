@@ -59,6 +59,10 @@ CASES = {
         ["generate", "--task", TASK, "--num-demos", "-3", "--out", "demos"],
         "--num-demos must be at least 1, got -3",
     ),
+    "a split for a suite": (
+        ["generate", "--suite", "sh", "--split", "oneshot", "--out", "demos"],
+        "--split oneshot: a suite records its own splits; give --task to record one split",
+    ),
     "out is a file": ([*EVAL[:-1], "a_file", "--data", "DATA"], "--out: a_file is a file, not a folder"),
     "missing checkpoint": (
         ["eval", "--policy", "manilong", "--tasks", TASK, "--out", "run", "--data", "DATA", "--checkpoint", "nope"],

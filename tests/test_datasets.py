@@ -94,6 +94,17 @@ def test_rerun_skips_episodes_and_keeps_the_manifest(dataset):
 
 
 @pytest.mark.slow
+def test_a_plan_of_one_split_keeps_the_splits_it_does_not_name(dataset, tmp_path):
+    import shutil
+
+    out, _, manifest = dataset
+    shutil.copytree(out, tmp_path / "copy")
+    again = generate(Plan([Job(TASK, "oneshot", 1)]), tmp_path / "copy", workers=1)
+    assert again["tasks"] == manifest["tasks"]
+    assert (again["num_episodes"], again["total_bytes"]) == (manifest["num_episodes"], manifest["total_bytes"])
+
+
+@pytest.mark.slow
 def test_check_catches_a_truncated_file_and_a_checksum_mismatch(dataset, tmp_path):
     import shutil
 
