@@ -97,3 +97,26 @@ def test_registration_carries_the_motion_on_only_within_one_interaction(policy):
         assert not policy.continues(3), "a new interaction starts"
     finally:
         policy.demo["phase"][:] = saved
+
+
+@torch.no_grad()
+def test_a_repeat_that_would_change_nothing_gives_way_to_the_next_frame(policy, monkeypatch):
+    """Before contact the scene after an approach still looks like the frame before it (the cloud holds no robot):
+    a router insisting on the executed frame must not stall the episode there."""
+    demo = policy.demo_record
+    policy.reset(demo)
+    first = _observation(demo, 0, float(demo.robot["gripper_opening"][demo.decisions[0]["step"]]))
+    approach = policy.act(first)
+    assert approach.demo_step == 0 and not np.allclose(approach.pose[:3, 3], first.tcp_pose[:3, 3], atol=0.01)
+
+    def insists_on_the_first_frame(steps, live, state):
+        logits = torch.zeros(1, policy.steps)
+        logits[0, 0] = 50.0
+        return logits
+
+    monkeypatch.setattr(policy.router_net, "score", insists_on_the_first_frame)
+    arrived = Observation(first.xyz, first.rgb, first.qpos, approach.pose, first.gripper_opening)
+    assert policy.act(arrived).demo_step == 1, "the arm is where frame 0 sends it: on to frame 1"
+    policy.reset(demo)
+    _executed(policy, 0, True)
+    assert policy.act(first).demo_step == 0, "the arm is not there yet: the repeat moves it, so it stands"

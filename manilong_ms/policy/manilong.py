@@ -21,7 +21,8 @@ which region head runs (pre-contact and grasping: the contact head; post-contact
 Gripper command and collision flag are copied from the routed demo step. Routing chooses among the frames that
 have an action (the demo's last frame is left out): the policy never declares itself done, the episode ends on
 success, on its decision budget or on a planning failure. (With the last frame included, the SH-trained router
-sent unseen long-horizon demos there at their first decisions.)
+sent unseen long-horizon demos there at their first decisions.) A routed repeat of the frame executed last that
+would change nothing (``IDLE_REPEAT``) gives way to the next most probable frame.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from manilong_ms.checkpoint import default_run, load_model
 from manilong_ms.decompose import STAGES
 from manilong_ms.demos import Demo
 from manilong_ms.frames import demo_signals, frame_clouds, previous_collision
+from manilong_ms.geometry import poses_near
 from manilong_ms.models.routing import robot_state
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import (
@@ -77,6 +79,11 @@ ORDER_PRIOR = 0.99
 demonstration, and the router's scores move it elsewhere only with strong evidence (log-odds over about 8 nats
 against the next frame; at 0.9, 5.7 nats, the SH-trained router sent StackBlocks' later picks back to the first
 one's frames, results/README.md)"""
+IDLE_REPEAT = (0.01, 5.0)
+"""(m, deg): a repeat of the frame executed last whose action would move the TCP less than this and leave the gripper
+as it is changes nothing, so the decision takes the next most probable frame. The cloud holds no robot points, so
+before contact the scene after an approach looks like the demo's frame before it, and the router can send the
+episode back there at every decision (TurnTap stalled so: results/README.md)"""
 EMPTY_GRASP_BELOW = 0.001
 """m: a gripper commanded closed whose fingers are nearer than this holds nothing (the grasp missed): closed on
 nothing they meet (0 m); on a cup's wall they stay 1.8 mm apart"""
@@ -174,6 +181,8 @@ class ManiLongShotPolicy(Policy):
                 self.route_steps = self.router_net.demo_steps(clouds, demo_state)
         self.decision, self.gripper_open, self.last_collision, self.last_step = 0, True, True, -1
         self.last_registration: RegionRegistration | None = None
+        self.runner_up: int | None = None
+        """the second most probable frame of the last routing (None: ruled out)"""
 
     def contact_regions(self, masks: torch.Tensor) -> torch.Tensor:
         """The region of every frame carried by its region from the demo's motion (``registration.contact_region``);
@@ -198,7 +207,10 @@ class ManiLongShotPolicy(Policy):
         live_route = frame_clouds(row, collision, _identity(1), self.points["router"], self.device)
         state = robot_state(row["qpos"], torch.tensor([self.decision])).to(self.device)
         logits = self.router_net.score(self.route_steps, live_route.points, state)[0]
-        return int((logits[: self.steps - 1].log_softmax(-1) + self.route_prior(obs.gripper_opening)).argmax())
+        scores = logits[: self.steps - 1].log_softmax(-1) + self.route_prior(obs.gripper_opening)
+        ranked = scores.argsort(descending=True)
+        self.runner_up = int(ranked[1]) if len(ranked) > 1 and bool(scores[ranked[1]].isfinite()) else None
+        return int(ranked[0])
 
     def route_prior(self, gripper_opening: float) -> torch.Tensor:
         """Log prior over the demo frames routing chooses from (all but the last): ``ORDER_PRIOR`` on the frame
@@ -251,19 +263,30 @@ class ManiLongShotPolicy(Policy):
         if k is None:
             return None
         self.decision += 1
+        action = self.imitate(k, obs)
+        if self.routes and k == self.last_step and self.runner_up is not None and self.idle(action, obs):
+            action = self.imitate(self.runner_up, obs)
+        self.follow(action)
+        return action
+
+    def imitate(self, k: int, obs: Observation) -> Action:
+        """Demo frame ``k``'s action in the live scene."""
         action_k = self.demo["action"][k].double().numpy()
         if self.carry[k] == "region":
             target = self.region_pose(k, obs, action_k)
         else:
             target = relative_pose(self.carry[k], obs.tcp_pose, self.demo["tcp"][k].double().numpy(), action_k)
-        action = Action(
+        return Action(
             pose=target,
             gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
             collision=bool(self.demo["collision"][k]),
             demo_step=k,
         )
-        self.follow(action)
-        return action
+
+    def idle(self, action: Action, obs: Observation) -> bool:
+        """Whether ``action`` changes nothing: the TCP already where it goes (``IDLE_REPEAT``), the gripper as
+        commanded last."""
+        return action.gripper_open == self.gripper_open and poses_near(action.pose, obs.tcp_pose, *IDLE_REPEAT)
 
     def region_pose(self, k: int, obs: Observation, action_k: np.ndarray) -> np.ndarray:
         """Demo frame ``k``'s action ``action_k`` carried by its region: where the estimator finds the region in the
