@@ -26,12 +26,14 @@ Poses = sapien.Pose | list[sapien.Pose]
 
 
 class Move(NamedTuple):
-    """One solver move: a TCP pose, planned with or without the obstacles, as a straight TCP line or not."""
+    """One solver move: a TCP pose, planned with or without the obstacles (``ignore``: those left out, e.g. what
+    the gripper holds), as a straight TCP line or not."""
 
     label: str
     pose: sapien.Pose
     collision: bool = True
     linear: bool = False
+    ignore: tuple[str, ...] = ()
 
 
 def _poses(poses: Poses) -> list[sapien.Pose]:
@@ -144,14 +146,105 @@ def turned_about(pose: sapien.Pose, point, axis, angle: float) -> sapien.Pose:
     return pivot * rotation * pivot.inv() * pose
 
 
-def turn_about(ex: SolverExecutor, point, axis, angle: float, name: str, step: float = math.radians(15)) -> None:
+def turn_about(
+    ex: SolverExecutor, point, axis, angle: float, name: str, step: float = math.radians(15), turn_hand: bool = True
+) -> None:
     """Turn the TCP (and what it holds) by ``angle`` about the world axis through ``point``, as straight TCP moves
-    of at most ``step`` each (a tap's handle, a knob, a lid screwed on)."""
+    of at most ``step`` each (a tap's handle, a knob, a lid screwed on, a door swung by its handle);
+    ``turn_hand=False`` moves the TCP along that arc keeping its orientation (pushing something round it)."""
     start = sapien.Pose(tcp_position(ex), ex.base.agent.tcp.pose.q[0].cpu().numpy())
     n = max(1, math.ceil(abs(angle) / step))
     for i in range(1, n + 1):
         pose = turned_about(start, point, axis, angle * i / n)
+        if not turn_hand:
+            pose = sapien.Pose(pose.p, start.q)
         ex.move(pose, linear=True, collision=False, label=f"turn_{name}_{i}")
+
+
+def hand_axis(ex: SolverExecutor) -> np.ndarray:
+    """The TCP's approach axis (its z axis) in the world frame: where the fingers point."""
+    return sapien.Pose(q=ex.base.agent.tcp.pose.q[0].cpu().numpy()).to_transformation_matrix()[:3, 2]
+
+
+def _swing_by_the_handle(
+    ex: SolverExecutor,
+    grasps: list[sapien.Pose],
+    approaches: list[sapien.Pose],
+    hinge,
+    axis,
+    pull: float,
+    name: str,
+    release_back: float,
+    door: tuple[str, ...],
+    handle: tuple[str, ...],
+    step: float = math.radians(15),
+) -> None:
+    """``open_bottom_hinged_door``'s grasp of the handle and swing along the arc, then the release."""
+    n = max(1, math.ceil(abs(pull) / step))
+    candidates = []
+    for grasp, approach in zip(grasps, approaches, strict=True):
+        arc = [turned_about(grasp, hinge, axis, pull * i / n) for i in range(1, n + 1)]
+        back = -release_back * arc[-1].to_transformation_matrix()[:3, 2]
+        moves = [
+            Move(f"above_{name}", approach),
+            Move(f"grasp_{name}", grasp, linear=True, ignore=handle),  # (the planner's fingers are closed)
+            *(Move(f"turn_{name}_open_{i + 1}", pose, linear=True, ignore=door) for i, pose in enumerate(arc)),
+            Move(f"retreat_{name}", sapien.Pose(arc[-1].p + back, arc[-1].q), linear=True, ignore=door),
+        ]
+        candidates.append(moves)
+    k, straight_lines = choose_feasible(ex, candidates)
+    for move in candidates[k]:
+        if move.label == f"retreat_{name}":
+            ex.open_gripper(label=f"release_{name}")
+        linear = move.linear or straight_lines
+        ex.move(move.pose, collision=move.collision, linear=linear, ignore=move.ignore, label=move.label)
+        if move.label == f"grasp_{name}":
+            ex.close_gripper(label=f"close_{name}")
+
+
+def open_bottom_hinged_door(
+    ex: SolverExecutor,
+    grasp: Poses,
+    approach: Poses,
+    hinge,
+    axis,
+    pull: float,
+    push: sapien.Pose,
+    open_angle: float,
+    name: str,
+    door_angle=None,
+    back_off: float = 0.08,
+    release_back: float = 0.035,
+    door: tuple[str, ...] = (),
+    handle: tuple[str, ...] = (),
+) -> None:
+    """Open a door hinged along its bottom edge (an oven's, a dishwasher's) as RLBench's waypoints do: to the
+    pre-grasp ``approach``, onto the handle ``grasp`` and close; swing the door down by ``pull`` (rad) about the
+    hinge, the world axis ``axis`` through ``hinge`` (positive angles open it), holding the handle, along its arc;
+    open and back off ``release_back`` along the hand (the fingertips clear the bar). The hand cannot hold the
+    handle much further (it would end under the door), so then, fingers closed, it backs out from under the door,
+    rises past its top edge and presses the door's inside down the rest of the way: ``push`` is the TCP pressing
+    the inside with the door closed; its position is turned with the door to where it was left (``door_angle()``,
+    or ``pull``), approached from ``back_off`` back along the hand, and moved on along the arc to ``open_angle``,
+    the hand keeping ``push``'s orientation; then the fingers open and the hand rises ``back_off``.
+
+    ``grasp`` and ``approach`` are equivalent poses in the same order (e.g. the two flips of a grasp, or grips at
+    other angles round a round bar): it takes the first whose moves up to the release are all straight TCP lines
+    (or screw motions) clear of the obstacles but ``handle`` (the box round the bar, between the open fingers)
+    and, once the bar is held, ``door`` (the door's boxes, which move with the hand), so that the arm swings the
+    door in a known configuration and its elbow and wrist meet nothing on the way."""
+    _swing_by_the_handle(ex, _poses(grasp), _poses(approach), hinge, axis, pull, name, release_back, door, handle)
+    ex.close_gripper(label=f"close_for_{name}_push")
+    left_at = pull if door_angle is None else door_angle()
+    start = sapien.Pose(turned_about(push, hinge, axis, left_at).p, push.q)
+    into = start.to_transformation_matrix()[:3, 2]
+    # out from under the door (the hand is in front of its outside) and up past its top edge, turning to push
+    clear = tcp_position(ex) - back_off * hand_axis(ex) + [0.0, 0.0, 2 * back_off]
+    go(ex, [sapien.Pose(clear, push.q)], label=f"clear_of_{name}")
+    go(ex, [sapien.Pose(start.p - back_off * into, start.q)], label=f"above_{name}")
+    ex.move(start, linear=True, collision=False, label=f"onto_{name}")
+    turn_about(ex, hinge, axis, open_angle - left_at, f"{name}_down", turn_hand=False)
+    release_and_retreat(ex, [0.0, 0.0, back_off], f"{name}_pushed")
 
 
 def insert_along(ex: SolverExecutor, axis, depth: float, name: str) -> None:
@@ -167,11 +260,26 @@ def feasible(planner: MotionPlanner, qpos: np.ndarray, moves: list[Move], straig
     screw motions where a line meets a singularity: ``straight``), or as the solver plans them."""
     q = np.asarray(qpos, dtype=np.float64)
     for move in moves:
-        result = planner.plan(q, move.pose, collision=move.collision, linear=move.linear or straight)
+        result = planner.plan(
+            q, move.pose, collision=move.collision, linear=move.linear or straight, ignore=move.ignore
+        )
         if not result.success:
             return False
         q = np.concatenate([result.path[-1], q[result.path.shape[1] :]])
     return True
+
+
+def choose_feasible(ex: SolverExecutor, candidates: list[list[Move]]) -> tuple[int, bool]:
+    """The index of the first of ``candidates`` (alternative move sequences from where the arm is now, e.g. one
+    per grasp flip) whose moves can all be straight TCP lines or screw motions, and True; else of the first that
+    can be planned as its moves say (free paths where they are not linear), or 0, and False. A solver that then
+    follows the straight ones keeps the arm in a known configuration, where free paths end in arbitrary ones."""
+    ex.planner.set_obstacles(ex.base.planning_obstacles())  # as they are now, not at the last move's start
+    q0 = ex.qpos()
+    for k, moves in enumerate(candidates):
+        if feasible(ex.planner, q0, moves, straight=True):
+            return k, True
+    return next((k for k, m in enumerate(candidates) if feasible(ex.planner, q0, m, straight=False)), 0), False
 
 
 def go(ex: SolverExecutor, goals: list[Poses], label: str, ignore: tuple[str, ...] = ()) -> None:
