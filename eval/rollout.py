@@ -97,8 +97,11 @@ class Clock:
 
 def _act(ep: Episode, observation) -> Action | None:
     """The episode's next action, or None when it has ended (done, crashed, or a non-finite pose)."""
+    obs, seg = observation
+    if len(obs.xyz) == 0:
+        ep.end(f"observe: decision {ep.result.decisions + 1}: no point of the scene in the workspace (all left it)")
+        return None
     try:
-        obs, seg = observation
         action = ep.policy.act(obs, seg if ep.policy.privileged else None)
     except Exception as err:
         ep.end(crash_reason(err))

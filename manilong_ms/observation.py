@@ -16,9 +16,12 @@ class PointCloud:
     rgb: torch.Tensor  # (B, N, 3) uint8
     seg: torch.Tensor  # (B, N) int16 per-point instance id (never shown to a policy)
     id_map: dict[int, tuple[str, str]]  # id -> (object name, object class)
+    empty: torch.Tensor | None = None
+    """(B,) bool: the env's workspace held no point (its rows are filler); None: none empty"""
 
     def index(self, i: int) -> PointCloud:
-        return PointCloud(self.xyz[i : i + 1], self.rgb[i : i + 1], self.seg[i : i + 1], self.id_map)
+        empty = None if self.empty is None else self.empty[i : i + 1]
+        return PointCloud(self.xyz[i : i + 1], self.rgb[i : i + 1], self.seg[i : i + 1], self.id_map, empty)
 
 
 @dataclass

@@ -402,13 +402,17 @@ class ManiLongEnv(BaseEnv):
         valid &= ~torch.isin(seg, self.robot_segmentation_ids().to(seg.device))
         valid = voxel_downsample_mask(xyz, valid, cfg.voxel_size)
         valid, xyz, rgb, seg = compact(valid, xyz, rgb, seg)
-        idx = farthest_point_sample(xyz, valid, cfg.num_points)
+        # an env whose workspace is empty (everything knocked off the table) samples filler, marked ``empty``, so
+        # that one such env does not fail the whole batch
+        empty = ~valid.any(1)
+        idx = farthest_point_sample(xyz, valid | empty[:, None], cfg.num_points)
         take = idx[..., None].expand(-1, -1, 3)
         return PointCloud(
             xyz=torch.gather(xyz, 1, take).float(),
             rgb=torch.gather(rgb, 1, take).to(torch.uint8),
             seg=torch.gather(seg, 1, idx).to(torch.int16),
             id_map=self.segmentation_names(),
+            empty=empty,
         )
 
     def observe(self, env_index: int = 0) -> tuple[Observation, Segmentation]:
@@ -419,13 +423,20 @@ class ManiLongEnv(BaseEnv):
         """``observe`` for every env, from one batched capture of the camera rig."""
         pc = self.capture_point_cloud()
         xyz, rgb, seg = pc.xyz.cpu().numpy(), pc.rgb.cpu().numpy(), pc.seg.cpu().numpy()
+        keep = [slice(0, 0) if bool(e) else slice(None) for e in pc.empty.cpu()]
         qpos = self.agent.robot.get_qpos().cpu().numpy()
         tcp = self.agent.tcp.pose.to_transformation_matrix().cpu().numpy()
         opening = self.agent.gripper_opening.cpu().numpy()
         return [
             (
-                Observation(xyz=xyz[i], rgb=rgb[i], qpos=qpos[i], tcp_pose=tcp[i], gripper_opening=float(opening[i])),
-                Segmentation(seg[i], pc.id_map, self.segment_poses(i)),
+                Observation(
+                    xyz=xyz[i][keep[i]],
+                    rgb=rgb[i][keep[i]],
+                    qpos=qpos[i],
+                    tcp_pose=tcp[i],
+                    gripper_opening=float(opening[i]),
+                ),
+                Segmentation(seg[i][keep[i]], pc.id_map, self.segment_poses(i)),
             )
             for i in range(self.num_envs)
         ]

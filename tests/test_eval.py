@@ -4,6 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
+from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.cli import generate
@@ -71,6 +73,40 @@ def test_garbage_poses_fail_the_episode_without_crashing_the_run(demo_path):
     # the same env goes on to the next episode
     good = run_episode(env, planner, ReplayPolicy(), demo, TASK, 0, 1, protocol)
     assert good.decisions == 3 and good.failure == ""
+
+
+class SweepPolicy(Policy):
+    """Knocks everything off the table (moves every object out of the workspace), then stays where it is."""
+
+    name = "sweep"
+
+    def __init__(self, base):
+        self.base = base
+
+    def reset(self, demo):
+        self.calls = 0
+
+    def act(self, obs, segmentation=None):
+        self.calls += 1
+        away = Pose.create_from_pq(torch.tensor([[0.0, -2.0, 0.5]]))
+        for name, actor in self.base.scene.actors.items():
+            if name not in ("table", "ground"):
+                actor.set_pose(away)
+        for articulation in self.base.scene.articulations.values():
+            if articulation is not self.base.agent.robot:
+                articulation.set_root_pose(away)
+        return Action(obs.tcp_pose, gripper_open=True, collision=True)
+
+
+@pytest.mark.slow
+def test_an_empty_workspace_ends_the_episode_with_its_reason(demo_path):
+    env, planner = env_and_planner(TASK, video=False)
+    sweep = SweepPolicy(env.unwrapped)
+    result = run_episode(env, planner, sweep, load_demo(demo_path), TASK, 0, 0, Protocol(seeds=1, trials=1, budget=3))
+    obs, seg = env.unwrapped.observe()
+    assert obs.xyz.shape == (0, 3) and obs.rgb.shape == (0, 3) and seg.ids.shape == (0,)
+    assert sweep.calls == 1 and result.decisions == 1 and not result.success
+    assert result.failure == "observe: decision 2: no point of the scene in the workspace (all left it)"
 
 
 @pytest.mark.slow
