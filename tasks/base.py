@@ -133,6 +133,9 @@ class ManiLongEnv(BaseEnv):
         """The order of ``name``'s symmetry about the vertical (0: any turn), None when it has none."""
         return next((order for pattern, order in cls.symmetries.items() if fnmatch.fnmatchcase(name, pattern)), None)
 
+    hidden_at_reset: ClassVar[tuple[str, ...]] = ()
+    """objects (segment names) the camera rig cannot see at reset: inside a closed appliance (the oven's rack and
+    the tray on it)"""
     interchangeable: ClassVar[tuple[str, ...]] = ()
     """fnmatch patterns of objects that the success conditions do not tell apart (StackBlocks' four target cubes:
     any four stacked will do; StackCups' cups 1 and 3, nested in either order). ``manilong diagnose`` counts a pose

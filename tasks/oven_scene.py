@@ -15,7 +15,7 @@ from mani_skill.utils import sapien_utils
 from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.pose import Pose
 
-from manilong_ms.agents.planner import Box
+from manilong_ms.agents.planner import Box, MotionPlanner
 from manilong_ms.assets.oven import (
     DOOR_SIZE,
     FRONT_X,
@@ -78,6 +78,7 @@ class OvenEnv(ManiLongEnv):
     level = "LH-1"
     num_interactions = 6
     symmetries = {"tray": 2}
+    hidden_at_reset = ("oven_rack",)
 
     @property
     def _default_human_render_camera_configs(self):
@@ -204,8 +205,6 @@ class OvenEnv(ManiLongEnv):
         arm is put where the solver's grasp puts it (inverse kinematics, clear of the oven), the tray between the
         open fingers, and the fingers' drives closed on it for a few physics steps (a probe of "nothing grasped";
         on the CPU, where env 0 is the only env)."""
-        from manilong_ms.agents.planner import MotionPlanner
-
         self._set_joints(math.pi / 2)
         self._put_tray(local_p)
         grasp = tray_grasps(self, np_pose(self.oven), float(local_p[1]))[0]

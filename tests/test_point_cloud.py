@@ -37,7 +37,10 @@ def test_every_task_object_is_seen(env):
     seen = {pc.id_map[int(i)][0] for i in np.unique(pc.seg[0].numpy())}
     movable = {name for name, cls in pc.id_map.values() if cls not in ("robot", "table", "ground", "background")}
     # every object of the task is visible to the 4-camera rig, except at most one hidden one (a cube in a drawer)
-    assert len(movable - seen) <= 1, f"not seen: {movable - seen}"
+    # and those the task declares hidden inside a closed appliance
+    hidden = set(base.hidden_at_reset)
+    assert hidden <= movable, f"declared hidden but not in the scene: {hidden - movable}"
+    assert len(movable - seen - hidden) <= 1, f"not seen: {movable - seen}"
 
 
 def test_observation_carries_no_segmentation(env):

@@ -141,7 +141,7 @@ def test_the_rollout_loop_tells_the_recorder_each_decision():
             return np.zeros((1, 9)), np.array([[1.0, 0, 0, 0]])
 
         def observe(self):
-            return [(Observation(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(9), np.eye(4), 0.08), None)]
+            return [(Observation(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(9), np.eye(4), 0.08), None)]
 
         def success(self):
             return np.zeros(1, dtype=bool)

@@ -65,6 +65,8 @@ class TakeTrayOutOfOvenEnv(OvenEnv):
     - the tray is not grasped (RLBench's ``NothingGrasped``), and it has not fallen off the table.
     """
 
+    hidden_at_reset = ("oven_rack", "tray")
+
     def _initialize_task(self, env_idx: torch.Tensor, options: dict):
         b = len(env_idx)
         oven = self._place_oven(b)
