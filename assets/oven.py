@@ -40,6 +40,19 @@ from mani_skill.envs.scene import ManiSkillScene
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.articulation import Articulation
 
+from manilong_ms.assets.appliance import (
+    Boxes,
+    add_boxes,
+    add_handled_door,
+    bottom_hinged_door_boxes,
+    box_density,
+    cavity_boxes,
+    jointed_link,
+    material,
+    qz,
+    restore_joint_friction,
+)
+
 OVEN_DEPTH = 0.43
 OVEN_WIDTH = 0.57
 OVEN_HEIGHT = 0.60
@@ -97,24 +110,10 @@ TRAY_COLOR = (0.3, 0.3, 0.32)
 Z_TURN = (-math.pi / 2, math.pi)  # joint frames: the door's x axis onto oven -y, the rack's onto oven -x
 
 
-def _qz(angle: float) -> list[float]:
-    return [math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)]
-
-
-def body_boxes() -> list[tuple[str, tuple[float, float, float], tuple[float, float, float]]]:
+def body_boxes() -> Boxes:
     """(part, half size, centre in the oven frame) of the fixed body's boxes (walls, blocks, rails)."""
-    d, w = OVEN_DEPTH / 2, OVEN_WIDTH / 2
-    wall_h = (PANEL_BOTTOM - BASE_TOP) / 2
-    wall_z = (PANEL_BOTTOM + BASE_TOP) / 2
-    top_h = (OVEN_HEIGHT - PANEL_BOTTOM) / 2
-    boxes = [
-        ("base", (d, w, BASE_TOP / 2), (0.0, 0.0, BASE_TOP / 2)),
-        ("top", (d, w, top_h), (0.0, 0.0, PANEL_BOTTOM + top_h)),
-        ("left", (d, WALL / 2, wall_h), (0.0, w - WALL / 2, wall_z)),
-        ("right", (d, WALL / 2, wall_h), (0.0, -w + WALL / 2, wall_z)),
-        ("back", (WALL / 2, w - WALL, wall_h), (d - WALL / 2, 0.0, wall_z)),
-    ]
-    rail_half = (d - WALL - 0.01, 0.012, 0.004)
+    boxes = cavity_boxes(OVEN_DEPTH, OVEN_WIDTH, OVEN_HEIGHT, BASE_TOP, PANEL_BOTTOM, WALL)
+    rail_half = (OVEN_DEPTH / 2 - WALL - 0.01, 0.012, 0.004)
     for k, z in enumerate(RAIL_Z):
         for side, sign in (("left", 1), ("right", -1)):
             y = sign * (INNER_HALF_WIDTH - rail_half[1])
@@ -122,18 +121,12 @@ def body_boxes() -> list[tuple[str, tuple[float, float, float], tuple[float, flo
     return boxes
 
 
-def door_boxes() -> list[tuple[str, tuple[float, float, float], tuple[float, float, float]]]:
+def door_boxes() -> Boxes:
     """(part, half size, centre in the door link frame) of the door's plate, standoffs and a box round the bar."""
-    t, half_w, h = DOOR_SIZE[0] / 2, DOOR_SIZE[1] / 2, DOOR_SIZE[2]
-    standoff = (HANDLE_OUT / 2, 0.01, 0.01)
-    boxes = [("plate", (t, half_w, h / 2), (0.0, 0.0, h / 2))]
-    for sign in (1, -1):
-        boxes.append(("standoff", standoff, (-t - HANDLE_OUT / 2, sign * STANDOFF_Y, HANDLE_HEIGHT)))
-    boxes.append(("handle", (HANDLE_RADIUS, HANDLE_LENGTH / 2, HANDLE_RADIUS), HANDLE_IN_DOOR))
-    return boxes
+    return bottom_hinged_door_boxes(DOOR_SIZE, HANDLE_OUT, HANDLE_HEIGHT, HANDLE_RADIUS, HANDLE_LENGTH, STANDOFF_Y)
 
 
-def rack_boxes() -> list[tuple[str, tuple[float, float, float], tuple[float, float, float]]]:
+def rack_boxes() -> Boxes:
     """(part, half size, centre in the rack link frame) of the rack."""
     return [("plate", tuple(s / 2 for s in RACK_SIZE), (0.0, 0.0, 0.0))]
 
@@ -164,14 +157,6 @@ def tray_sample_points(spacing: float = 0.01) -> np.ndarray:
     return np.unique(np.round(np.concatenate(points), 6), axis=0)
 
 
-def _material(color, metallic: float = 0.0) -> sapien.render.RenderMaterial:
-    return sapien.render.RenderMaterial(base_color=[*color, 1.0], metallic=metallic, roughness=0.5)
-
-
-def _box_density(boxes, mass: float) -> float:
-    return mass / sum(8 * float(np.prod(half)) for _, half, _ in boxes)
-
-
 def build_oven(scene: ManiSkillScene, name: str = "oven", initial_pose: sapien.Pose | None = None) -> Articulation:
     """Builds the oven in every sub-scene: a fixed-root articulation whose root pose can be set per env
     (``set_pose`` with batched poses, CPU and GPU), with a passive door and rack joint."""
@@ -183,78 +168,43 @@ def build_oven(scene: ManiSkillScene, name: str = "oven", initial_pose: sapien.P
     for part, half, center in body_boxes():
         body.add_box_collision(sapien.Pose(p=center), half)
         color = PANEL_COLOR if part.startswith("rail") else BODY_COLOR
-        body.add_box_visual(sapien.Pose(p=center), half, material=_material(color))
+        body.add_box_visual(sapien.Pose(p=center), half, material=material(color))
     panel = (FRONT_X - 0.001, 0.0, (PANEL_BOTTOM + OVEN_HEIGHT) / 2)
-    body.add_box_visual(sapien.Pose(p=panel), (0.001, OVEN_WIDTH / 2 - 0.01, 0.06), material=_material(PANEL_COLOR))
+    body.add_box_visual(sapien.Pose(p=panel), (0.001, OVEN_WIDTH / 2 - 0.01, 0.06), material=material(PANEL_COLOR))
     for y in np.linspace(-0.2, 0.2, 5):  # SAPIEN cylinders lie along local x: out of the panel
         pose = sapien.Pose(p=[FRONT_X - 0.012, float(y), panel[2]])
-        body.add_cylinder_visual(pose, 0.018, 0.01, material=_material(HANDLE_COLOR, 0.6))
+        body.add_cylinder_visual(pose, 0.018, 0.01, material=material(HANDLE_COLOR, 0.6))
 
-    door_boxes_ = door_boxes()
-    door = builder.create_link_builder(body)
-    door.set_name(f"{name}_door")
-    door.set_joint_name(f"{name}_door_joint")
-    turn = _qz(Z_TURN[0])
-    door.set_joint_properties(
-        "revolute",
-        limits=[DOOR_LIMITS],
-        pose_in_parent=sapien.Pose(p=HINGE, q=turn),
-        pose_in_child=sapien.Pose(q=turn),
-        friction=DOOR_FRICTION,
-        damping=DOOR_DAMPING,
+    door_parts = door_boxes()
+    door = jointed_link(
+        builder, body, f"{name}_door", "revolute", DOOR_LIMITS, HINGE, Z_TURN[0], DOOR_FRICTION, DOOR_DAMPING
     )
-    density = _box_density(door_boxes_, DOOR_MASS)
-    grip = sapien.physx.PhysxMaterial(1.0, 1.0, 0.0)
-    for part, half, center in door_boxes_:
-        pose = sapien.Pose(p=center)
-        if part == "handle":  # a round bar along the door's width: SAPIEN cylinders lie along local x
-            bar = sapien.Pose(p=center, q=_qz(math.pi / 2))
-            door.add_cylinder_collision(bar, HANDLE_RADIUS, HANDLE_LENGTH / 2, material=grip, density=density)
-            door.add_cylinder_visual(bar, HANDLE_RADIUS, HANDLE_LENGTH / 2, material=_material(HANDLE_COLOR, 0.7))
-            continue
-        door.add_box_collision(pose, half, material=grip, density=density)
-        color = HANDLE_COLOR if part == "standoff" else DOOR_COLOR
-        door.add_box_visual(pose, half, material=_material(color))
+    density = box_density(door_parts, DOOR_MASS)
+    add_handled_door(door, door_parts, density, qz(math.pi / 2), HANDLE_RADIUS, HANDLE_LENGTH, DOOR_COLOR, HANDLE_COLOR)
     window = sapien.Pose(p=[-DOOR_SIZE[0] / 2 - 0.0005, 0.0, 0.16])
-    door.add_box_visual(window, (0.0005, 0.2, 0.09), material=_material(WINDOW_COLOR))
+    door.add_box_visual(window, (0.0005, 0.2, 0.09), material=material(WINDOW_COLOR))
 
-    rack = builder.create_link_builder(body)
-    rack.set_name(f"{name}_rack")
-    rack.set_joint_name(f"{name}_rack_joint")
-    turn = _qz(Z_TURN[1])
-    rack.set_joint_properties(
-        "prismatic",
-        limits=[RACK_LIMITS],
-        pose_in_parent=sapien.Pose(p=RACK_CENTER, q=turn),
-        pose_in_child=sapien.Pose(q=turn),
-        friction=RACK_FRICTION,
-        damping=RACK_DAMPING,
+    rack = jointed_link(
+        builder, body, f"{name}_rack", "prismatic", RACK_LIMITS, RACK_CENTER, Z_TURN[1], RACK_FRICTION, RACK_DAMPING
     )
-    rack_parts = rack_boxes()
-    density = _box_density(rack_parts, RACK_MASS)
-    for _, half, center in rack_parts:
-        rack.add_box_collision(sapien.Pose(p=center), half, density=density)
-        rack.add_box_visual(sapien.Pose(p=center), (half[0], half[1], half[2] * 0.6), material=_material(RACK_COLOR))
+    add_boxes(rack, rack_boxes(), RACK_MASS, RACK_COLOR, visual_height=0.6)
     for x in np.linspace(-RACK_SIZE[0] / 2 + 0.01, RACK_SIZE[0] / 2 - 0.01, 8):  # the wire grid, visual
-        wire = sapien.Pose(p=[float(x), 0.0, RACK_SIZE[2] / 2 - 0.002], q=_qz(math.pi / 2))
-        rack.add_cylinder_visual(wire, 0.003, RACK_SIZE[1] / 2, material=_material(HANDLE_COLOR, 0.6))
+        wire = sapien.Pose(p=[float(x), 0.0, RACK_SIZE[2] / 2 - 0.002], q=qz(math.pi / 2))
+        rack.add_cylinder_visual(wire, 0.003, RACK_SIZE[1] / 2, material=material(HANDLE_COLOR, 0.6))
 
     oven = builder.build(name=name, fix_root_link=True)
-    frictions = {f"{name}_door_joint": DOOR_FRICTION, f"{name}_rack_joint": RACK_FRICTION}
-    for joint in oven.active_joints:
-        # ManiSkill's builder drops the recorded friction; damping it applies as a zero-stiffness drive
-        joint.set_friction(frictions[joint.name])
+    restore_joint_friction(oven, {f"{name}_door_joint": DOOR_FRICTION, f"{name}_rack_joint": RACK_FRICTION})
     return oven
 
 
 def build_tray(scene: ManiSkillScene, name: str = "tray") -> Actor:
     """The baking tray: a dynamic 21 x 30 cm, 5 mm floor with 1 x 1 cm rims, ``TRAY_MASS`` kg, friction 1."""
     builder = scene.create_actor_builder()
-    material = sapien.physx.PhysxMaterial(TRAY_FRICTION, TRAY_FRICTION, 0.0)
+    physics = sapien.physx.PhysxMaterial(TRAY_FRICTION, TRAY_FRICTION, 0.0)
     boxes = tray_boxes()
     density = TRAY_MASS / sum(8 * float(np.prod(half)) for half, _ in boxes)
     for half, center in boxes:
-        builder.add_box_collision(sapien.Pose(p=center), half, material=material, density=density)
-        builder.add_box_visual(sapien.Pose(p=center), half, material=_material(TRAY_COLOR, 0.5))
+        builder.add_box_collision(sapien.Pose(p=center), half, material=physics, density=density)
+        builder.add_box_visual(sapien.Pose(p=center), half, material=material(TRAY_COLOR, 0.5))
     builder.initial_pose = sapien.Pose(p=[0.0, 0.0, 1.0])
     return builder.build(name=name)

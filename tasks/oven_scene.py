@@ -15,7 +15,7 @@ from mani_skill.utils import sapien_utils
 from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.pose import Pose
 
-from manilong_ms.agents.planner import Box, MotionPlanner
+from manilong_ms.agents.planner import Box
 from manilong_ms.assets.oven import (
     DOOR_SIZE,
     FRONT_X,
@@ -36,23 +36,17 @@ from manilong_ms.assets.oven import (
     tray_sample_points,
 )
 from manilong_ms.tasks.base import ManiLongEnv, np_pose, points_in_frame, points_to_world
+from manilong_ms.tasks.edits import hold_in_gripper, put_at_rest, set_joints_at_rest
+from manilong_ms.tasks.front_door import PRE_GRASP, door_progress, open_front_door
+from manilong_ms.tasks.grasps import level_grasps
 from manilong_ms.tasks.sampling import yaw_quat
-from manilong_ms.tasks.skills import Move, choose_feasible, open_bottom_hinged_door, side_grasp_quat, straight
+from manilong_ms.tasks.skills import Move, choose_feasible, straight
 
 OVEN_XY = (0.33, 0.0)
 OVEN_XY_RANGE = (0.02, 0.05)  # half widths of the uniform oven position
 OVEN_YAW_RANGE = math.pi / 8
 NOMINAL_OVEN = sapien.Pose(p=[*OVEN_XY, 0.0])
-DOOR_OPENED = math.radians(80)
-"""The door counts as opened (stage_progress, near misses) past this angle; the solver opens it to 90 degrees."""
-DOOR_PULL = math.radians(30)
-"""How far the solver swings the door holding its handle; it pushes it the rest of the way from above."""
-PUSH_RADIUS = 0.335  # the solver pushes the door 1.5 cm from its top edge ...
-PUSH_ANGLE = math.radians(88)  # ... to here (the door stops at 90 degrees)
-FINGERTIP = 0.0095  # the closed fingertips reach this far past the TCP
-HANDLE_TILTS = tuple(math.radians(a) for a in (40, 55, 25))
-"""The hand grips the handle pointing this far down from level, the first of these whose moves are all straight."""
-PRE_GRASP = 0.08  # in front of the handle and the tray's edge, along the approach
+PUSH_RADIUS = 0.335  # the solver pushes the door 1.5 cm from its top edge (to ``PUSH_ANGLE``)
 EDGE_GRIP = 0.01  # the TCP this far in from the tray's near edge: the pads hold the rim and the floor under it
 GRIP_Z = RIM[1] / 2  # TCP above the tray floor's mid-plane: the middle of the 1.5 cm floor and rim
 TRAY_HALF_DEPTH = TRAY_SIZE[0] / 2
@@ -149,16 +143,9 @@ class OvenEnv(ManiLongEnv):
         return (self.tray.pose * Pose.create_from_pq(grip)).p
 
     def _door_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Stages 0..3 of opening the door and the distance: 0 before the handle is held (the TCP to the handle),
-        1 held (the arc left to ``DOOR_OPENED`` at the handle's radius), 2 past ``DOOR_PULL`` (held or not: the
-        rest is pushed), 3 past ``DOOR_OPENED`` (0)."""
-        angle = self.door_angle()
-        held = self.agent.is_grasping(self.door)
+        """Stages 0..3 of opening the door and the distance (``door_progress``)."""
         to_handle = torch.linalg.norm(self.agent.tcp.pose.p - self.handle_position(), dim=-1)
-        arc = (DOOR_OPENED - angle).clamp(min=0.0) * HANDLE_HEIGHT
-        opened, pulled = angle >= DOOR_OPENED, angle >= DOOR_PULL - 0.05
-        stages = torch.where(opened, 3.0, torch.where(pulled, 2.0, torch.where(held, 1.0, 0.0)))
-        return stages, torch.where(opened, 0.0, torch.where(pulled | held, arc, to_handle))
+        return door_progress(self.door_angle(), self.agent.is_grasping(self.door), to_handle, HANDLE_HEIGHT)
 
     def _door_then_tray_progress(
         self, target: torch.Tensor, at_goal: torch.Tensor, success: torch.Tensor
@@ -183,50 +170,22 @@ class OvenEnv(ManiLongEnv):
     # ------------------------------------------------------------------------------------------- edits
     def _set_joints(self, door: float, rack: float = 0.0) -> None:
         """Env 0's door at ``door`` rad and rack out ``rack`` m, at rest; the other envs unchanged."""
-        qpos, qvel = self.oven.get_qpos().clone(), self.oven.get_qvel().clone()
-        qpos[0, self.door_dof], qpos[0, self.rack_dof], qvel[0] = door, rack, 0.0
-        self.oven.set_qpos(qpos)
-        self.oven.set_qvel(qvel)
+        set_joints_at_rest(self.oven, {self.door_dof: door, self.rack_dof: rack})
 
     def _put_tray(self, local_p, local_q=(1.0, 0.0, 0.0, 0.0), frame=None) -> None:
         """Env 0's tray at rest at (``local_p``, ``local_q``) in the oven frame (or the rack's: ``frame``)."""
-        frame = self.oven if frame is None else frame
-        local = Pose.create_from_pq(torch.tensor([list(local_p)]), torch.tensor([list(local_q)])).to(self.device)
-        raw = self.tray.pose.raw_pose.clone()
-        raw[0] = (frame.pose[0] * local).raw_pose[0]
-        self.tray.set_pose(Pose.create(raw))
-        linear, angular = self.tray.linear_velocity.clone(), self.tray.angular_velocity.clone()
-        linear[0], angular[0] = 0.0, 0.0
-        self.tray.set_linear_velocity(linear)
-        self.tray.set_angular_velocity(angular)
+        put_at_rest(self.tray, self.oven if frame is None else frame, local_p, local_q)
 
     def _hold_tray(self, local_p) -> None:
-        """Env 0's tray at ``local_p`` (oven frame) with the door open, held by the gripper at its near edge: the
-        arm is put where the solver's grasp puts it (inverse kinematics, clear of the oven), the tray between the
-        open fingers, and the fingers' drives closed on it for a few physics steps (a probe of "nothing grasped";
-        on the CPU, where env 0 is the only env)."""
+        """Env 0's tray at ``local_p`` (oven frame) with the door open, held by the gripper at its near edge where
+        the solver's grasp holds it (``hold_in_gripper``: the arm put there by inverse kinematics, clear of the
+        oven, and the fingers closed on the tray; a probe of "nothing grasped")."""
         self._set_joints(math.pi / 2)
         self._put_tray(local_p)
         grasp = tray_grasps(self, np_pose(self.oven), float(local_p[1]))[0]
-        planner = MotionPlanner.for_env(self)
-        planner.set_obstacles([box for box in self.planning_obstacles() if not box.name.startswith("tray")])
-        qpos = self.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
-        goal = planner.planner.transform_goal_to_wrt_base(np.hstack([grasp.p, grasp.q]))
-        status, solutions = planner.planner.IK(goal, qpos, n_init_qpos=40)
-        if status != "Success":
-            raise RuntimeError(f"no IK solution for the tray grasp: {status}")
-        q = self.agent.robot.get_qpos().clone()
-        q[0, :7] = torch.as_tensor(solutions[0][:7], dtype=q.dtype)
-        self.agent.robot.set_qpos(q)
-        self.agent.robot.set_qvel(torch.zeros_like(q))
-        closed = q.clone()
-        closed[0, 7:] = 0.0
-        self.agent.robot.set_joint_drive_targets(closed, joints=self.agent.robot.active_joints)
-        for _ in range(30):
-            self._put_tray(local_p)  # the tray waits in place while the fingers close on it
-            self.scene.step()
-        for _ in range(5):  # then it hangs in the fingers
-            self.scene.step()
+        hold_in_gripper(
+            self, [grasp], lambda: self._put_tray(local_p), lambda box: box.name.startswith("tray"), "the tray grasp"
+        )
 
     # ------------------------------------------------------------------------------------------- planning
     def planning_obstacles(self, env_index: int = 0) -> list[Box]:
@@ -264,12 +223,6 @@ class OvenEnv(ManiLongEnv):
 
 
 # ------------------------------------------------------------------------------------------------ solver moves
-def level_grasps(xyz, approach: np.ndarray) -> list[sapien.Pose]:
-    """The level TCP poses at ``xyz`` moving along ``approach`` with the fingers closing vertically (one above and
-    one below: a handle bar or the tray's edge), and the same turned half a turn about the approach."""
-    return [sapien.Pose(list(xyz), side_grasp_quat(approach, [0.0, 0.0, up])) for up in (1.0, -1.0)]
-
-
 def tray_grasps(env: OvenEnv, oven: sapien.Pose, y: float | None = None) -> list[sapien.Pose]:
     """The level grasps of the tray's near edge (the edge nearer the oven's front), approaching along the oven's
     +x; ``y``: at that oven-frame y instead of the edge's middle."""
@@ -282,40 +235,8 @@ def tray_grasps(env: OvenEnv, oven: sapien.Pose, y: float | None = None) -> list
 
 
 def open_the_door(env: OvenEnv, ex) -> None:
-    """RLBench's waypoints 0-4: in front of the handle, onto it and close, swing the door down along its arc
-    (``DOOR_PULL``), open and back off; then press the door's inside down from above to lying flat. RLBench grips
-    the handle level; here the hand points 25-55 degrees down at it (``HANDLE_TILTS``, see below)."""
-    state = env.task_state()
-    into, hinge, axis = state["into"], state["hinge"], state["hinge_axis"]
-    # the round bar can be gripped from any side: from the front and above, the hand tilted down (about level
-    # after the swing), the xArm7 swings it with straight TCP lines where a level grasp meets its wrist's
-    # singularities and its own links
-    grasps, pre = [], []
-    for tilt in HANDLE_TILTS:
-        approach = math.cos(tilt) * into - math.sin(tilt) * np.array([0.0, 0.0, 1.0])
-        closing = math.sin(tilt) * into + math.cos(tilt) * np.array([0.0, 0.0, 1.0])
-        for up in (1.0, -1.0):
-            grasps.append(sapien.Pose(state["handle"], side_grasp_quat(approach, up * closing)))
-            pre.append(sapien.Pose(grasps[-1].p - PRE_GRASP * approach, grasps[-1].q))
-    # the push, door closed: the closed fingertips on the door's inside by its top edge, the hand pointing down
-    # (held so along the arc: a hand square to the sloping door would point back at the robot's base)
-    oven = state["oven"]
-    inner = oven * sapien.Pose(p=[HINGE[0] + DOOR_SIZE[0] / 2 + FINGERTIP, 0.0, HINGE[2] + PUSH_RADIUS])
-    push = sapien.Pose(inner.p, side_grasp_quat([0.0, 0.0, -1.0], oven.to_transformation_matrix()[:3, 1]))
-    open_bottom_hinged_door(
-        ex,
-        grasps,
-        pre,
-        hinge,
-        axis,
-        DOOR_PULL,
-        push,
-        PUSH_ANGLE,
-        "door",
-        door_angle=lambda: float(env.door_angle()[0]),
-        door=env.door_obstacles(),
-        handle=tuple(name for name in env.door_obstacles() if name.endswith("handle")),
-    )
+    """RLBench's waypoints 0-4 and the push to lying flat (``open_front_door``)."""
+    open_front_door(env, ex, np_pose(env.oven), HINGE, DOOR_SIZE[0], PUSH_RADIUS)
 
 
 def grasp_tray(env: OvenEnv, ex, then: Callable[[sapien.Pose], list[sapien.Pose]]) -> None:

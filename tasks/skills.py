@@ -166,28 +166,38 @@ def hand_axis(ex: SolverExecutor) -> np.ndarray:
     return sapien.Pose(q=ex.base.agent.tcp.pose.q[0].cpu().numpy()).to_transformation_matrix()[:3, 2]
 
 
-def _swing_by_the_handle(
+def swing_by_the_handle(
     ex: SolverExecutor,
-    grasps: list[sapien.Pose],
-    approaches: list[sapien.Pose],
+    grasp: Poses,
+    approach: Poses,
     hinge,
     axis,
     pull: float,
     name: str,
-    release_back: float,
-    door: tuple[str, ...],
-    handle: tuple[str, ...],
+    release_back: float = 0.035,
+    door: tuple[str, ...] = (),
+    handle: tuple[str, ...] = (),
     step: float = math.radians(15),
 ) -> None:
-    """``open_bottom_hinged_door``'s grasp of the handle and swing along the arc, then the release."""
+    """Open a hinged door by its handle as RLBench's waypoints do: to the pre-grasp ``approach``, onto the handle
+    ``grasp`` and close; swing the door by ``pull`` (rad) about the hinge, the world axis ``axis`` through
+    ``hinge`` (positive angles open it), holding the handle, as straight TCP lines of at most ``step`` along its
+    arc, the hand turning with the door; open and back off ``release_back`` along the hand (the fingertips clear
+    the bar).
+
+    ``grasp`` and ``approach`` are equivalent poses in the same order (e.g. the two flips of a grasp, or grips at
+    other angles round a round bar): it takes the first whose moves are all straight TCP lines (or screw motions)
+    clear of the obstacles but ``handle`` (the box round the bar, between the open fingers) and, once the bar is
+    held, ``door`` (the door's boxes, which move with the hand), so that the arm swings the door in a known
+    configuration and its elbow and wrist meet nothing on the way; else the first that can be planned."""
     n = max(1, math.ceil(abs(pull) / step))
     candidates = []
-    for grasp, approach in zip(grasps, approaches, strict=True):
-        arc = [turned_about(grasp, hinge, axis, pull * i / n) for i in range(1, n + 1)]
+    for held, pre in zip(_poses(grasp), _poses(approach), strict=True):
+        arc = [turned_about(held, hinge, axis, pull * i / n) for i in range(1, n + 1)]
         back = -release_back * arc[-1].to_transformation_matrix()[:3, 2]
         moves = [
-            Move(f"above_{name}", approach),
-            Move(f"grasp_{name}", grasp, linear=True, ignore=handle),  # (the planner's fingers are closed)
+            Move(f"above_{name}", pre),
+            Move(f"grasp_{name}", held, linear=True, ignore=handle),  # (the planner's fingers are closed)
             *(Move(f"turn_{name}_open_{i + 1}", pose, linear=True, ignore=door) for i, pose in enumerate(arc)),
             Move(f"retreat_{name}", sapien.Pose(arc[-1].p + back, arc[-1].q), linear=True, ignore=door),
         ]
@@ -196,8 +206,11 @@ def _swing_by_the_handle(
     for move in candidates[k]:
         if move.label == f"retreat_{name}":
             ex.open_gripper(label=f"release_{name}")
-        linear = move.linear or straight_lines
-        ex.move(move.pose, collision=move.collision, linear=linear, ignore=move.ignore, label=move.label)
+        # onto the bar and along the arc the hand touches the door: RLBench's ignore_collisions (the lines were
+        # checked clear of all else above); a demonstration records them so, and its imitators then carry these
+        # moves by the live gripper rather than plan them around the door
+        collision = move.collision and not move.ignore
+        ex.move(move.pose, collision=collision, linear=move.linear or straight_lines, label=move.label)
         if move.label == f"grasp_{name}":
             ex.close_gripper(label=f"close_{name}")
 
@@ -226,14 +239,9 @@ def open_bottom_hinged_door(
     rises past its top edge and presses the door's inside down the rest of the way: ``push`` is the TCP pressing
     the inside with the door closed; its position is turned with the door to where it was left (``door_angle()``,
     or ``pull``), approached from ``back_off`` back along the hand, and moved on along the arc to ``open_angle``,
-    the hand keeping ``push``'s orientation; then the fingers open and the hand rises ``back_off``.
-
-    ``grasp`` and ``approach`` are equivalent poses in the same order (e.g. the two flips of a grasp, or grips at
-    other angles round a round bar): it takes the first whose moves up to the release are all straight TCP lines
-    (or screw motions) clear of the obstacles but ``handle`` (the box round the bar, between the open fingers)
-    and, once the bar is held, ``door`` (the door's boxes, which move with the hand), so that the arm swings the
-    door in a known configuration and its elbow and wrist meet nothing on the way."""
-    _swing_by_the_handle(ex, _poses(grasp), _poses(approach), hinge, axis, pull, name, release_back, door, handle)
+    the hand keeping ``push``'s orientation; then the fingers open and the hand rises ``back_off``. The swing is
+    ``swing_by_the_handle``'s (``grasp``, ``approach``, ``door`` and ``handle`` as there)."""
+    swing_by_the_handle(ex, grasp, approach, hinge, axis, pull, name, release_back, door, handle)
     ex.close_gripper(label=f"close_for_{name}_push")
     left_at = pull if door_angle is None else door_angle()
     start = sapien.Pose(turned_about(push, hinge, axis, left_at).p, push.q)
