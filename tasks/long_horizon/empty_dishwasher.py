@@ -402,7 +402,8 @@ def solve_empty_dishwasher(env: EmptyDishwasherEnv, ex) -> None:
         go(ex, [pre.pose], label=pre.label)
     else:
         ex.move(pre.pose, label=pre.label)
-    straight(ex, grasp.pose, label=grasp.label, ignore=("plate",))
+    # onto the rim: checked clear above, a move without collision checking (a demonstration records it so)
+    ex.move(grasp.pose, linear=True, collision=False, label=grasp.label)
     ex.close_gripper(label="close_plate")
     here = np_pose(env.agent.tcp)
     lift(ex, sapien.Pose(here.p + [0.0, 0.0, LIFT], here.q), "plate")

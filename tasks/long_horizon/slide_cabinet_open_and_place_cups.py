@@ -413,7 +413,8 @@ def slide_the_door_open(env: SlideCabinetOpenAndPlaceCupsEnv, ex) -> None:
     i, straight_lines = choose_feasible(ex, candidates)
     pre, grasp, _, _ = candidates[i]
     ex.move(pre.pose, linear=straight_lines, label=pre.label)
-    straight(ex, grasp.pose, grasp.label, ignore=handle)
+    # onto the bar: checked clear above, a move without collision checking (a demonstration records it so)
+    ex.move(grasp.pose, linear=True, collision=False, label=grasp.label)
     ex.close_gripper(label="close_handle")
     pull_along(ex, slide, DOOR_SLIDE, "door")
     release_and_retreat(ex, -RELEASE_BACK * approaches[i], "door")
