@@ -16,7 +16,7 @@ from manilong_ms.geometry import pose_matrix, yaw_shift
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import policy_factory
 from manilong_ms.policy.imop import ImopPolicy, keyframe_decisions
-from manilong_ms.policy.oracle import OraclePolicy
+from manilong_ms.policy.oracle import OraclePolicy, symmetric_equivalent
 from manilong_ms.policy.replay import ReplayPolicy
 
 STACK, DRAWER = "ManiLong-StackBlocks-v1", "ManiLong-PutItemInDrawer-v1"
@@ -120,6 +120,26 @@ def test_the_oracle_pose_follows_a_rigid_motion_of_the_scene(demos):
     stripped = dataclasses.replace(demo, decisions=frames)
     with pytest.raises(DemoError, match="object poses"):
         OraclePolicy().reset(stripped)
+
+
+def test_a_symmetric_objects_spin_is_no_part_of_the_oracles_ground_truth():
+    """A cup (any turn) spun by 1 rad is the cup as the demo had it, where it stands now; a cube (quarter turns) spun
+    by 100 degrees is a cube spun by 10; an object without symmetry keeps its pose."""
+
+    def spun(angle: float, xyz) -> np.ndarray:
+        pose = np.eye(4)
+        pose[:2, :2] = [[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]]
+        pose[:3, 3] = xyz
+        return pose
+
+    demo = spun(0.3, [0.1, 0.2, 0.0])
+    cup = symmetric_equivalent(spun(1.3, [0.3, -0.1, 0.0]), demo, 0)
+    np.testing.assert_allclose(cup[:3, :3], demo[:3, :3], atol=1e-9)
+    np.testing.assert_allclose(cup[:3, 3], [0.3, -0.1, 0.0])
+    cube = symmetric_equivalent(spun(0.3 + np.radians(100), [0.0, 0.0, 0.0]), demo, 4)
+    np.testing.assert_allclose(cube, spun(0.3 + np.radians(10), [0.0, 0.0, 0.0]), atol=1e-9)
+    plain = spun(1.3, [0.3, -0.1, 0.0])
+    assert symmetric_equivalent(plain, demo, None) is plain
 
 
 def _quat(R: np.ndarray) -> tuple[float, float, float, float]:

@@ -40,11 +40,27 @@ from manilong_ms.policy.base import (
     register_policy,
     relative_pose,
 )
+from manilong_ms.tasks.registry import get_task
 
 STATIC_CLASSES = ("background", "table", "ground", "robot")
 RADIUS = 0.01
 """m: ground-truth correspondences are mutual nearest neighbours closer than this after the true object motion"""
 MIN_PAIRS = 8
+
+
+def symmetric_equivalent(pose: np.ndarray, near: np.ndarray, order: int | None) -> np.ndarray:
+    """``pose`` (4x4) of an object that looks the same turned about its own z axis (``order`` 0: by any angle, n: by
+    multiples of 2 pi / n, None: not symmetric), turned to the equivalent pose whose rotation is nearest
+    ``near``'s: a cup's spin is no part of its ground truth."""
+    if order is None:
+        return pose
+    relative = pose[:3, :3].T @ near[:3, :3]
+    turn = np.arctan2(relative[1, 0] - relative[0, 1], relative[0, 0] + relative[1, 1])
+    if order > 0:
+        turn = 2 * np.pi / order * np.round(turn * order / (2 * np.pi))
+    spin = np.eye(4)
+    spin[:2, :2] = [[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]]
+    return pose @ spin
 
 
 @register_policy
@@ -60,6 +76,7 @@ class OraclePolicy(Policy):
                 f"{demo.seed} lacks them at frames {missing[:5]} (recorded before they were kept: regenerate it)"
             )
         self.demo, self.table, self.decision = demo, demo_table(demo), 0
+        self.symmetry_of = get_task(demo.task_id).symmetry_of
         self.carry = carried_by(self.table)
         self.references: list[str] = []
         """per decision: what the action was carried by (``hold``, ``gripper``, or ``<segment>:<pairs|pose>``)"""
@@ -112,14 +129,19 @@ class OraclePolicy(Policy):
         frame = self.demo.decisions[k]
         for name in held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"]):
             demo_grasp = np.linalg.inv(self.table["tcp"][k].double().numpy()) @ pose_array_matrix(frame["poses"][name])
-            live_grasp = np.linalg.inv(obs.tcp_pose) @ pose_array_matrix(seg.poses[name])
+            live = symmetric_equivalent(
+                pose_array_matrix(seg.poses[name]), obs.tcp_pose @ demo_grasp, self.symmetry_of(name)
+            )
+            live_grasp = np.linalg.inv(obs.tcp_pose) @ live
             pose = pose @ demo_grasp @ np.linalg.inv(live_grasp)
         return pose, reference
 
     def _region_pose(self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation) -> tuple[np.ndarray, str]:
         frame = self.demo.decisions[k]
         name = self.region(k, set(seg.poses))
-        motion = pose_array_matrix(seg.poses[name]) @ np.linalg.inv(pose_array_matrix(frame["poses"][name]))
+        demo_pose = pose_array_matrix(frame["poses"][name])
+        live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), demo_pose, self.symmetry_of(name))
+        motion = live @ np.linalg.inv(demo_pose)
         demo_ids = [i for i, (n, _) in self.demo.id_map.items() if n == name]
         live_ids = [i for i, (n, _) in seg.id_map.items() if n == name]
         src = torch.from_numpy(frame["xyz"][np.isin(frame["seg"], demo_ids)].astype(np.float64))
