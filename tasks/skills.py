@@ -248,7 +248,7 @@ def open_bottom_hinged_door(
     into = start.to_transformation_matrix()[:3, 2]
     # out from under the door (the hand is in front of its outside) and up past its top edge, turning to push
     clear = tcp_position(ex) - back_off * hand_axis(ex) + [0.0, 0.0, 2 * back_off]
-    hand_line(ex, sapien.Pose(clear, push.q), label=f"clear_of_{name}")
+    go(ex, [sapien.Pose(clear, push.q)], label=f"clear_of_{name}")
     go(ex, [sapien.Pose(start.p - back_off * into, start.q)], label=f"above_{name}")
     ex.move(start, linear=True, collision=False, label=f"onto_{name}")
     turn_about(ex, hinge, axis, open_angle - left_at, f"{name}_down", turn_hand=False)
@@ -301,17 +301,6 @@ def go(ex: SolverExecutor, goals: list[Poses], label: str, ignore: tuple[str, ..
         except SolverFailed:
             pass
     ex.move(_poses(goals[0]), ignore=ignore, label=label)
-
-
-def hand_line(ex: SolverExecutor, pose: sapien.Pose, label: str) -> None:
-    """A move relative to the hand (a back-off, out from under a door): a straight TCP line checked clear of every
-    obstacle, then made as a move without collision checking, which a demonstration records so and its imitators
-    carry by the live gripper; where the line is not clear, ``go``'s collision-checked move."""
-    ex.planner.set_obstacles(ex.base.planning_obstacles())
-    if feasible(ex.planner, ex.qpos(), [Move(label, pose, linear=True)], straight=True):
-        ex.move(pose, linear=True, collision=False, label=label)
-    else:
-        go(ex, [pose], label)
 
 
 def straight(ex: SolverExecutor, poses: Poses, label: str, ignore: tuple[str, ...] = ()) -> None:
