@@ -28,6 +28,7 @@ from manilong_ms.assets.safe import (
     safe_boxes,
 )
 from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
+from manilong_ms.tasks.grasps import level_grasps
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import yaw_of, yaw_quat
 from manilong_ms.tasks.skills import (
@@ -37,7 +38,6 @@ from manilong_ms.tasks.skills import (
     lift,
     pull_along,
     release_and_retreat,
-    side_grasp_quat,
 )
 
 SAFE_XY = (0.30, 0.0)
@@ -279,9 +279,3 @@ def solve_put_money_in_safe(env: PutMoneyInSafeEnv, ex) -> None:
     ex.move(sapien.Pose(start.p, np_pose(env.agent.tcp).q), linear=True, collision=False, label="push_start")
     insert_along(ex, into, PUSH_END_X - start_x, name)
     release_and_retreat(ex, -PRE_GRASP * into, "safe", release=False)
-
-
-def level_grasps(xyz, approach: np.ndarray) -> list[sapien.Pose]:
-    """The level TCP poses at ``xyz`` moving along the horizontal ``approach`` with the fingers closing
-    vertically, one above and one below: the grasp of a flat stack from its side, and its half turn."""
-    return [sapien.Pose(list(xyz), side_grasp_quat(approach, [0.0, 0.0, up])) for up in (1.0, -1.0)]
