@@ -253,6 +253,22 @@ class MotionPlanner:
                 return unwound
         return path
 
+    def _joint_line(self, end: np.ndarray, qpos: np.ndarray, step: float = 0.02) -> np.ndarray | None:
+        """The straight joint-space path from ``qpos`` to the arm configuration ``end``, collision-checked every
+        ``step`` rad of the joint that moves most and time-parameterised; None where it collides. Unlike an RRT
+        path (OMPL's sampler cannot be seeded from here) it is the same on every run."""
+        idx = self.planner.move_group_joint_indices
+        start = qpos[idx]
+        n = max(2, int(np.ceil(np.abs(end - start).max() / step)))
+        world = self.planner.planning_world
+        path = [start + (end - start) * i / n for i in range(n + 1)]
+        for q in path[1:]:
+            world.set_qpos_all(q)
+            if world.collide():
+                return None
+        _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
+        return positions
+
     def _free_path_to(self, end: np.ndarray, qpos: np.ndarray) -> np.ndarray | None:
         """An RRT-Connect path from ``qpos`` to the arm configuration ``end``, None when none is found in time or it
         jumps."""
@@ -312,7 +328,8 @@ class MotionPlanner:
         """Plans from the full joint vector ``qpos`` (arm + fingers) to the world-frame TCP ``target``.
 
         ``linear=True`` moves the TCP on a straight line (RLBench's ``linear``), or on the screw motion where
-        the line meets a singularity, never on a free RRT path; otherwise a screw motion, then RRT-Connect.
+        the line meets a singularity, never on a free path; otherwise a screw motion, then a straight joint-space
+        path to one of the goal configurations (``_free_path_goals``), then RRT-Connect.
         ``collision=False`` plans against the robot itself only (RLBench's ``ignore_collisions``);
         ``ignore`` names obstacles to leave out (e.g. the object about to be grasped).
         """
@@ -337,7 +354,12 @@ class MotionPlanner:
             screw_reason = res["status"] if res["status"] != "Success" else "ended off target or jumped"
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
                 return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}")
-            for end in self._free_path_goals(goal_base, qpos)[:FREE_PATH_TRIES]:
+            ends = self._free_path_goals(goal_base, qpos)[:FREE_PATH_TRIES]
+            for end in ends:
+                path = self._joint_line(end, qpos)
+                if path is not None:
+                    return PlanResult(True, path, "", "joint_line")
+            for end in ends:
                 path = self._free_path_to(end, qpos)
                 if path is not None:
                     return PlanResult(True, path, "", "rrt_connect")

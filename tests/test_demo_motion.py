@@ -9,10 +9,10 @@ import torch
 from tensordict import TensorDict
 
 from manilong_ms.demos import load_demo
-from manilong_ms.geometry import pose_matrix, yaw_about
+from manilong_ms.geometry import HALF_TURN, pose_matrix, yaw_about
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation
-from manilong_ms.policy.base import carried_by, demo_table, relative_pose
+from manilong_ms.policy.base import HalfTurn, carried_by, demo_table, relative_pose
 from manilong_ms.policy.oracle import OraclePolicy
 
 TASK = "ManiLong-CloseJar-v1"
@@ -35,6 +35,38 @@ def test_the_carry_rule_reads_the_demos_motion():
     assert carried_by(table) == ["hold", "gripper", "region", "gripper"], "a turn in place goes with the gripper"
     with pytest.raises(ValueError, match="region"):
         relative_pose("region", np.eye(4), np.eye(4), shifted)
+
+
+def test_a_relative_move_from_a_half_turned_hand_goes_the_demos_way():
+    """An open gripper's goal may be reached half a turn about the approach axis; the swing of a door held by its
+    handle must then still go down along the door's arc, not the mirrored way."""
+    demo_tcp = yaw_about(0.3, np.zeros(3), np.zeros(3))
+    demo_tcp[:3, 3] = [0.4, 0.1, 0.5]
+    swing = yaw_about(0.2, np.zeros(3), np.zeros(3))
+    swing[:3, 3] = [0.02, -0.03, -0.04]  # down and across the hand: not along its approach axis
+    action = demo_tcp @ swing
+    live_tcp = demo_tcp @ HALF_TURN
+    np.testing.assert_allclose(relative_pose("gripper", live_tcp, demo_tcp, action, turned=True), action @ HALF_TURN)
+    mirrored = relative_pose("gripper", live_tcp, demo_tcp, action)
+    assert np.linalg.norm(mirrored[:3, 3] - action[:3, 3]) > 0.05
+    np.testing.assert_allclose(relative_pose("gripper", demo_tcp, demo_tcp, action, turned=False), action)
+
+
+def test_the_half_turn_is_read_from_where_each_executed_pose_was_reached():
+    asked = yaw_about(0.5, np.zeros(3), np.zeros(3))
+    half_turn = HalfTurn()
+    half_turn.observe(asked @ HALF_TURN)  # nothing executed yet: nothing to compare with
+    assert not half_turn.turned
+    half_turn.executed(asked)
+    half_turn.observe(asked @ HALF_TURN)
+    assert half_turn.turned
+    np.testing.assert_allclose(half_turn.live(asked), asked @ HALF_TURN)
+    half_turn.executed(asked @ HALF_TURN)  # a pose asked in the live hand's form and reached so: still turned
+    half_turn.observe(asked @ HALF_TURN)
+    assert half_turn.turned
+    half_turn.executed(asked @ HALF_TURN)
+    half_turn.observe(asked)  # reached as the other form: back to the demo's
+    assert not half_turn.turned
 
 
 @pytest.fixture(scope="module")

@@ -142,3 +142,22 @@ def test_a_free_path_ends_on_the_nearest_ik_branch_with_range_left(planner, env)
     goals = planner._free_path_goals(goal, start)
     clear = [g for g in goals if np.minimum(g - lo, hi - g).min() >= GOAL_MARGIN]
     assert clear and np.array_equal(goals[0], min(clear, key=lambda g: np.abs(g - start[:7]).sum()))
+
+
+def test_a_free_move_is_a_joint_space_line_where_one_is_clear_and_the_same_every_time(planner, env):
+    """OMPL's sampler cannot be seeded from mplib, so an RRT path differs from run to run (the fridge's move from
+    the door to the bottle ended the solver's episodes differently); a straight joint-space path to the goal
+    configuration is tried first, and an obstacle on it sends the move on to RRT."""
+    start = _qpos(env).astype(np.float64)
+    goal = planner.planner.transform_goal_to_wrt_base(np.hstack([[0.05, 0.15, 0.15], top_down_quat(0.3)]))
+    end = planner._free_path_goals(goal, start)[0]
+    path = planner._joint_line(end, start)
+    assert path is not None and np.allclose(path[-1], end, atol=1e-6)
+    assert np.array_equal(path, planner._joint_line(end, start))
+    middle = start.copy()
+    middle[:7] = (start[:7] + end) / 2
+    robot = env.unwrapped.agent.robot.pose
+    base = sapien.Pose(robot.p[0].numpy(), robot.q[0].numpy())
+    hand = base * sapien.Pose(planner._ee_pose(middle)[:3])  # where the TCP passes halfway along the line
+    planner.set_obstacles([Box("in_the_way", (0.03, 0.03, 0.03), hand)])
+    assert planner._joint_line(end, start) is None

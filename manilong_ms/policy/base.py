@@ -21,7 +21,7 @@ from tensordict import TensorDict
 from manilong_ms.decompose import Phase
 from manilong_ms.demos import Demo
 from manilong_ms.frames import demo_frames
-from manilong_ms.geometry import poses_near
+from manilong_ms.geometry import HALF_TURN, poses_near
 from manilong_ms.observation import Observation, Segmentation
 
 
@@ -150,14 +150,42 @@ def interaction_pose(table: TensorDict, carry: list[Carry], k: int) -> np.ndarra
     return table["action"][k].double().numpy()
 
 
-def relative_pose(carry: Carry, live_tcp: np.ndarray, demo_tcp: np.ndarray, action: np.ndarray) -> np.ndarray:
+def relative_pose(
+    carry: Carry, live_tcp: np.ndarray, demo_tcp: np.ndarray, action: np.ndarray, turned: bool = False
+) -> np.ndarray:
     """The live pose of a ``hold`` or ``gripper`` frame's action: the live TCP, or the demo's motion from its TCP
-    (``demo_tcp``) to ``action`` made from the live TCP: ``live_tcp demo_tcp^-1 action``."""
+    (``demo_tcp``) to ``action`` made from the live TCP: ``live_tcp demo_tcp^-1 action``; from a live gripper
+    ``turned`` half a turn against the demo's (``HalfTurn``), the motion is made in the live frame turned back
+    (``live_tcp H demo_tcp^-1 action H``), or a door swung by its handle would go the mirrored way."""
     if carry == "hold":
         return live_tcp
     if carry == "gripper":
-        return live_tcp @ np.linalg.inv(demo_tcp) @ action
+        motion = np.linalg.inv(demo_tcp) @ action
+        return live_tcp @ (HALF_TURN @ motion @ HALF_TURN if turned else motion)
     raise ValueError(f"a {carry!r} frame's action is carried by its region, not by the gripper")
+
+
+class HalfTurn:
+    """Whether the live gripper stands half a turn about its approach axis from the demo's. The rollout offers an
+    open gripper's goal and its half turn (``rollout.action_motion``) and the planner reaches the one nearer the
+    hand's orientation, so the live hand can grip a handle turned against the demo's. A policy calls ``observe``
+    with the live TCP before it acts and ``executed`` with the pose of the action carried out; ``live`` puts a pose
+    of the demo's form into the live hand's."""
+
+    def __init__(self) -> None:
+        self.turned = False
+        self._asked: np.ndarray | None = None
+
+    def observe(self, live_tcp: np.ndarray) -> None:
+        if self._asked is not None and float(np.dot(self._asked[:3, 0], live_tcp[:3, 0])) < 0.0:
+            self.turned = not self.turned
+        self._asked = None
+
+    def executed(self, pose: np.ndarray) -> None:
+        self._asked = pose
+
+    def live(self, pose: np.ndarray) -> np.ndarray:
+        return pose @ HALF_TURN if self.turned else pose
 
 
 def observation_row(obs: Observation, gripper_open: bool, points: int) -> TensorDict:

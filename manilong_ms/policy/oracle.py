@@ -33,6 +33,7 @@ from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import (
     Action,
+    HalfTurn,
     Policy,
     carried_by,
     demo_table,
@@ -78,6 +79,7 @@ class OraclePolicy(Policy):
         self.demo, self.table, self.decision = demo, demo_table(demo), 0
         self.symmetry_of = get_task(demo.task_id).symmetry_of
         self.carry = carried_by(self.table)
+        self.half_turn = HalfTurn()
         self.references: list[str] = []
         """per decision: what the action was carried by (``hold``, ``gripper``, or ``<segment>:<pairs|pose>``)"""
 
@@ -88,14 +90,17 @@ class OraclePolicy(Policy):
         if k >= len(self.table) - 1:
             return None
         self.decision += 1
+        self.half_turn.observe(obs.tcp_pose)
         target = self.table["action"][k].double().numpy()
         collision = bool(self.table["collision"][k])
         if self.carry[k] == "region":
             pose, reference = self._carry_by_region(k, target, obs, seg)
         else:
             tcp = self.table["tcp"][k].double().numpy()
-            pose, reference = relative_pose(self.carry[k], obs.tcp_pose, tcp, target), self.carry[k]
+            pose = relative_pose(self.carry[k], obs.tcp_pose, tcp, target, self.half_turn.turned)
+            reference = self.carry[k]
         self.references.append(reference)
+        self.half_turn.executed(pose)
         return Action(
             pose=pose,
             gripper_open=bool(self.table["action_gripper_open"][k] > 0.5),
@@ -126,9 +131,11 @@ class OraclePolicy(Policy):
         self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation
     ) -> tuple[np.ndarray, str]:
         pose, reference = self._region_pose(k, target, obs, seg)
+        pose = self.half_turn.live(pose)
         frame = self.demo.decisions[k]
+        demo_tcp = self.half_turn.live(self.table["tcp"][k].double().numpy())  # turned as the live hand is
         for name in held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"]):
-            demo_grasp = np.linalg.inv(self.table["tcp"][k].double().numpy()) @ pose_array_matrix(frame["poses"][name])
+            demo_grasp = np.linalg.inv(demo_tcp) @ pose_array_matrix(frame["poses"][name])
             live = symmetric_equivalent(
                 pose_array_matrix(seg.poses[name]), obs.tcp_pose @ demo_grasp, self.symmetry_of(name)
             )
