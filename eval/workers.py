@@ -3,10 +3,9 @@ and the demonstrations it has loaded between episodes, and each episode on that 
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -19,6 +18,7 @@ from manilong_ms.demos import Demo, load_demo
 from manilong_ms.eval.protocol import Protocol, decision_budget
 from manilong_ms.eval.rollout import run_episode
 from manilong_ms.policy.base import Policy
+from manilong_ms.pools import spawn_pool
 from manilong_ms.video import FrameRecorder, header, outcome_text
 
 
@@ -63,12 +63,7 @@ def episode_runner(make_policy: Callable[[], Policy], workers: int, policy: Poli
 
         yield run
         return
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=mp.get_context("spawn"),
-        initializer=_init_pool_process,
-        initargs=(make_policy, max(1, (os.cpu_count() or 1) // workers)),
-    )
+    pool = spawn_pool(workers, _init_pool_process, (make_policy, max(1, (os.cpu_count() or 1) // workers)))
 
     def run(fn, jobs, desc=None):
         futures = [pool.submit(_in_pool_process, fn, *job) for job in jobs]

@@ -19,10 +19,9 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from multiprocessing import get_context
 from pathlib import Path
 
 import h5py
@@ -34,6 +33,7 @@ import manilong_ms
 from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.demos import DemoError, episode_name, finished_episodes, load_demo, make_demo_env, record_episode
+from manilong_ms.pools import spawn_pool
 from manilong_ms.tasks.registry import get_task, suite_tasks
 
 SPLIT_OFFSETS = {"train": 0, "oneshot": 10_000_000, "eval": 20_000_000, "variations": 30_000_000}
@@ -182,7 +182,7 @@ def generate(plan: Plan, out: Path, workers: int = 1, point_clouds: bool = True,
         for a in args:
             _collect(results, generate_episode(*a), bar)
     else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
+        with spawn_pool(workers, _worker_init) as pool:
             for fut in as_completed([pool.submit(generate_episode, *a) for a in args]):
                 _collect(results, fut.result(), bar)
     bar.close()

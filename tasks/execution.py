@@ -12,8 +12,6 @@ and its env holds still.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -22,6 +20,7 @@ import sapien
 import torch
 
 from manilong_ms.agents.planner import Box, MotionPlanner, PlanResult
+from manilong_ms.pools import spawn_pool
 
 GRIPPER_OPEN_ACTION = 1.0  # the gripper controller's action is normalised: 1 open (0.04 m), -1 closed
 GRIPPER_CLOSED_ACTION = -1.0
@@ -95,10 +94,7 @@ class PlannerPool:
         self._pool = None
         self._planner = planner
         if workers > 0:
-            ctx = mp.get_context("spawn")
-            self._pool = ProcessPoolExecutor(
-                workers, mp_context=ctx, initializer=_init_pool_process, initargs=(arguments,)
-            )
+            self._pool = spawn_pool(workers, _init_pool_process, (arguments,))
         elif planner is None:
             self._planner = MotionPlanner(**arguments)
 
