@@ -6,12 +6,15 @@ reason, and RRT-Connect runs under a time limit so a plan always ends in bounded
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
 
 import mplib
 import numpy as np
@@ -29,6 +32,26 @@ FREE_PATH_TRIES = 3
 """goal configurations a free path is planned to, best first, before mplib's own goal"""
 UNWIND_TRIES = 4
 """plans tried to unwind a free path's wound joints (``MotionPlanner._unwound``)"""
+OMPL_SEED = 1
+"""the seed OMPL's sampler starts from at every RRT-Connect plan (``_seeded_ompl``)"""
+
+
+@cache
+def _ompl_set_seed() -> Callable[[int], None]:
+    """``ompl::RNG::setSeed`` of the libompl bundled with mplib, which does not expose it."""
+    libs = sorted((Path(mplib.__file__).parent.parent / "mplib.libs").glob("libompl*.so*"))
+    if not libs:
+        raise RuntimeError(f"libompl not found next to mplib ({Path(mplib.__file__).parent.parent / 'mplib.libs'})")
+    set_seed = ctypes.CDLL(str(libs[0]))._ZN4ompl3RNG7setSeedEm
+    set_seed.argtypes, set_seed.restype = [ctypes.c_ulong], None
+    return set_seed
+
+
+def _seeded_ompl() -> None:
+    """Restarts OMPL's seed generator at ``OMPL_SEED``: the sampler of the next RRT-Connect plan then draws the same
+    states in every run, so the same query gets the same path (OMPL seeds it from the clock otherwise), unless the
+    search runs into its time limit."""
+    _ompl_set_seed()(OMPL_SEED)
 
 
 @dataclass(frozen=True)
@@ -255,8 +278,9 @@ class MotionPlanner:
 
     def _joint_line(self, end: np.ndarray, qpos: np.ndarray, step: float = 0.02) -> np.ndarray | None:
         """The straight joint-space path from ``qpos`` to the arm configuration ``end``, collision-checked every
-        ``step`` rad of the joint that moves most and time-parameterised; None where it collides. Unlike an RRT
-        path (OMPL's sampler cannot be seeded from here) it is the same on every run."""
+        ``step`` rad of the joint that moves most and time-parameterised; None where it collides. Where it is
+        clear it is the shortest move in joint space, and it does not depend on a search's time limit as an RRT
+        path does."""
         idx = self.planner.move_group_joint_indices
         start = qpos[idx]
         n = max(2, int(np.ceil(np.abs(end - start).max() / step)))
@@ -272,6 +296,7 @@ class MotionPlanner:
     def _free_path_to(self, end: np.ndarray, qpos: np.ndarray) -> np.ndarray | None:
         """An RRT-Connect path from ``qpos`` to the arm configuration ``end``, None when none is found in time or it
         jumps."""
+        _seeded_ompl()
         with _native_stdout_silenced():  # OMPL prints every invalid start state to stdout, breaking --json
             res = self.planner.plan_qpos_to_qpos(
                 [end], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
@@ -363,6 +388,7 @@ class MotionPlanner:
                 path = self._free_path_to(end, qpos)
                 if path is not None:
                     return PlanResult(True, path, "", "rrt_connect")
+            _seeded_ompl()
             with _native_stdout_silenced():  # mplib's own goal, where none of those could be reached
                 res = self.planner.plan_qpos_to_pose(
                     goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True

@@ -145,9 +145,10 @@ def test_a_free_path_ends_on_the_nearest_ik_branch_with_range_left(planner, env)
 
 
 def test_a_free_move_is_a_joint_space_line_where_one_is_clear_and_the_same_every_time(planner, env):
-    """OMPL's sampler cannot be seeded from mplib, so an RRT path differs from run to run (the fridge's move from
-    the door to the bottle ended the solver's episodes differently); a straight joint-space path to the goal
-    configuration is tried first, and an obstacle on it sends the move on to RRT."""
+    """A free move is first a straight joint-space path to the goal configuration, the same every time; an
+    obstacle on it sends the move on to RRT-Connect, whose path is the same every time too (OMPL's sampler restarted
+    at a fixed seed: unseeded, the fridge's move from the door to the bottle ended the solver's episodes
+    differently)."""
     start = _qpos(env).astype(np.float64)
     goal = planner.planner.transform_goal_to_wrt_base(np.hstack([[0.05, 0.15, 0.15], top_down_quat(0.3)]))
     end = planner._free_path_goals(goal, start)[0]
@@ -161,3 +162,6 @@ def test_a_free_move_is_a_joint_space_line_where_one_is_clear_and_the_same_every
     hand = base * sapien.Pose(planner._ee_pose(middle)[:3])  # where the TCP passes halfway along the line
     planner.set_obstacles([Box("in_the_way", (0.03, 0.03, 0.03), hand)])
     assert planner._joint_line(end, start) is None
+    around = planner._free_path_to(end, start)
+    assert around is not None and np.allclose((around[-1] - end + np.pi) % (2 * np.pi) - np.pi, 0, atol=1e-3)
+    assert all(np.array_equal(around, planner._free_path_to(end, start)) for _ in range(2))
