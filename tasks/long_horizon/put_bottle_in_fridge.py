@@ -12,7 +12,7 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs.pose import Pose
 
-from manilong_ms.agents.planner import Box
+from manilong_ms.agents.planner import Box, MotionPlanner
 from manilong_ms.assets.fridge import (
     BOTTLE_HEIGHT,
     BOTTLE_RADIUS,
@@ -304,8 +304,6 @@ class PutBottleInFridgeEnv(ManiLongEnv):
         solver holds it: the arm put there by inverse kinematics (clear of the fridge), the bottle between the
         open fingers, and the fingers' drives closed on it for a few physics steps (a probe of "nothing grasped";
         on the CPU, where env 0 is the only env)."""
-        from manilong_ms.agents.planner import MotionPlanner
-
         self._set_doors(math.pi / 2)
         self._put_bottle(local_p)
         fridge = np_pose(self.fridge)
