@@ -36,6 +36,7 @@ from mani_skill.envs.scene import ManiSkillScene
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.articulation import Articulation
 
+from manilong_ms.assets.appliance import box_density, material, restore_joint_friction
 from manilong_ms.assets.primitives import UPRIGHT
 
 DOOR_NAMES = ("bottom", "top")
@@ -136,10 +137,6 @@ def handle_point(k: int, z: float) -> tuple[float, float, float]:
     return (HANDLE_X, HANDLE_Y, z)
 
 
-def _material(color) -> sapien.render.RenderMaterial:
-    return sapien.render.RenderMaterial(base_color=[*color, 1.0], roughness=0.5)
-
-
 def build_fridge(scene: ManiSkillScene, name: str = "fridge", initial_pose: sapien.Pose | None = None) -> Articulation:
     """Builds the fridge in every sub-scene: a fixed-root articulation whose root pose can be set per env
     (``set_pose`` with batched poses, CPU and GPU) and whose two door joints are passive."""
@@ -151,7 +148,7 @@ def build_fridge(scene: ManiSkillScene, name: str = "fridge", initial_pose: sapi
     for part, half, center in body_boxes():
         color = INSIDE_COLOR if part.startswith("shelf") else BODY_COLOR
         body.add_box_collision(sapien.Pose(p=center), half)
-        body.add_box_visual(sapien.Pose(p=center), half, material=_material(color))
+        body.add_box_visual(sapien.Pose(p=center), half, material=material(color))
 
     grip = sapien.physx.PhysxMaterial(HANDLE_FRICTION, HANDLE_FRICTION, 0.0)
     to_z = sapien.Pose(q=UPRIGHT)  # turns the joint's (and a cylinder's) x axis onto z
@@ -168,22 +165,19 @@ def build_fridge(scene: ManiSkillScene, name: str = "fridge", initial_pose: sapi
             damping=JOINT_DAMPING,
         )
         boxes = door_boxes(k)
-        volume = sum(8 * float(np.prod(half)) for _, half, _ in boxes)
-        density = DOOR_MASS[k] / volume
+        density = box_density(boxes, DOOR_MASS[k])
         for part, half, center in boxes:
             if part == "handle":
                 bar = sapien.Pose(p=center, q=UPRIGHT)
                 door.add_cylinder_collision(bar, HANDLE_RADIUS, half[2], material=grip, density=density)
-                door.add_cylinder_visual(bar, HANDLE_RADIUS, half[2], material=_material(HANDLE_COLOR))
+                door.add_cylinder_visual(bar, HANDLE_RADIUS, half[2], material=material(HANDLE_COLOR))
             else:
                 door.add_box_collision(sapien.Pose(p=center), half, material=grip, density=density)
                 color = DOOR_COLOR if part == "plate" else HANDLE_COLOR
-                door.add_box_visual(sapien.Pose(p=center), half, material=_material(color))
+                door.add_box_visual(sapien.Pose(p=center), half, material=material(color))
 
     fridge = builder.build(name=name, fix_root_link=True)
-    for joint in fridge.active_joints:
-        # ManiSkill's builder drops the recorded friction; damping it applies as a zero-stiffness drive
-        joint.set_friction(JOINT_FRICTION)
+    restore_joint_friction(fridge, JOINT_FRICTION)
     return fridge
 
 
@@ -201,9 +195,9 @@ def build_bottle(scene: ManiSkillScene, name: str = "bottle") -> Actor:
     for r, z0, z1 in parts:
         pose = sapien.Pose(p=[0.0, 0.0, (z0 + z1) / 2], q=UPRIGHT)
         builder.add_cylinder_collision(pose, r, (z1 - z0) / 2, material=physics, density=density)
-        builder.add_cylinder_visual(pose, r, (z1 - z0) / 2, material=_material(BOTTLE_COLOR))
+        builder.add_cylinder_visual(pose, r, (z1 - z0) / 2, material=material(BOTTLE_COLOR))
     cap = sapien.Pose(p=[0.0, 0.0, NECK_Z[1] - 0.006], q=UPRIGHT)
-    builder.add_cylinder_visual(cap, NECK_RADIUS + 0.0008, 0.0065, material=_material(CAP_COLOR))
+    builder.add_cylinder_visual(cap, NECK_RADIUS + 0.0008, 0.0065, material=material(CAP_COLOR))
     builder.initial_pose = sapien.Pose()
     return builder.build(name=name)
 

@@ -12,7 +12,7 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs.pose import Pose
 
-from manilong_ms.agents.planner import Box, MotionPlanner
+from manilong_ms.agents.planner import Box
 from manilong_ms.assets.fridge import (
     BOTTLE_HEIGHT,
     BOTTLE_RADIUS,
@@ -34,13 +34,14 @@ from manilong_ms.assets.fridge import (
     handle_point,
 )
 from manilong_ms.tasks.base import ROBOT_BASE, ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
+from manilong_ms.tasks.edits import hold_in_gripper, put_at_rest, set_joints_at_rest
+from manilong_ms.tasks.grasps import level_grasps_across
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import yaw_quat
 from manilong_ms.tasks.skills import (
     Move,
     choose_feasible,
     release_and_retreat,
-    side_grasp_quat,
     straight,
     swing_by_the_handle,
 )
@@ -76,7 +77,6 @@ HAND_TURNS = tuple(math.radians(a) for a in (0, -15, 15, -30, 30, -45))
 (about the vertical) from which every move of the bottle's is a straight line."""
 INSIDE_TOLERANCE = 0.005  # a surface point this far outside the compartment's walls (contact) still counts inside
 BOTTLE_MARGIN = 0.015  # the bottle's planning box this much wider round it and taller than the bottle
-HOLD_STEPS = (30, 5)  # the hold probe: steps closing on the pinned bottle, then steps letting it hang
 
 
 @register_task("ManiLong-PutBottleInFridge-v1", max_episode_steps=1500)
@@ -278,10 +278,7 @@ class PutBottleInFridgeEnv(ManiLongEnv):
     # ------------------------------------------------------------------------------------------- edits
     def _set_doors(self, top: float, bottom: float = 0.0) -> None:
         """Env 0's top and bottom doors at ``top`` and ``bottom`` rad, at rest; the other envs unchanged."""
-        qpos, qvel = self.fridge.get_qpos().clone(), self.fridge.get_qvel().clone()
-        qpos[0, self.door_dofs[TOP]], qpos[0, self.door_dofs[1 - TOP]], qvel[0] = top, bottom, 0.0
-        self.fridge.set_qpos(qpos)
-        self.fridge.set_qvel(qvel)
+        set_joints_at_rest(self.fridge, {self.door_dofs[TOP]: top, self.door_dofs[1 - TOP]: bottom})
 
     def _put_bottle(self, local_p, lying: bool = False) -> None:
         """Env 0's bottle at rest with its bottom's centre at ``local_p`` (fridge frame), upright, or ``lying``
@@ -290,14 +287,7 @@ class PutBottleInFridgeEnv(ManiLongEnv):
         p = list(local_p)
         if lying:
             p[2] += BOTTLE_RADIUS
-        local = Pose.create_from_pq(torch.tensor([p]), torch.tensor([q])).to(self.device)
-        raw = self.bottle.pose.raw_pose.clone()
-        raw[0] = (self.fridge.pose[0] * local).raw_pose[0]
-        self.bottle.set_pose(Pose.create(raw))
-        linear, angular = self.bottle.linear_velocity.clone(), self.bottle.angular_velocity.clone()
-        linear[0], angular[0] = 0.0, 0.0
-        self.bottle.set_linear_velocity(linear)
-        self.bottle.set_angular_velocity(angular)
+        put_at_rest(self.bottle, self.fridge, p, q)
 
     def _hold_bottle(self, local_p) -> None:
         """Env 0's bottle standing at ``local_p`` (fridge frame) with the top door open, held by the gripper as the
@@ -309,30 +299,14 @@ class PutBottleInFridgeEnv(ManiLongEnv):
         fridge = np_pose(self.fridge)
         grasp = (fridge * sapien.Pose(p=[local_p[0], local_p[1], local_p[2] + BOTTLE_GRASP_Z])).p
         into = fridge.to_transformation_matrix()[:3, 0]
-        planner = MotionPlanner.for_env(self)
-        planner.set_obstacles([box for box in self.planning_obstacles() if box.name != self.bottle.name])
-        qpos = self.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
         turned = [sapien.Pose(q=[math.cos(t / 2), 0.0, 0.0, math.sin(t / 2)]) for t in HAND_TURNS]
-        poses = [g for t in turned for g in level_grasps(grasp, t.to_transformation_matrix()[:3, :3] @ into)]
-        for pose in poses:  # the hand turned as the solver may turn it
-            goal = planner.planner.transform_goal_to_wrt_base(np.hstack([pose.p, pose.q]))  # IK is base-frame
-            status, solutions = planner.planner.IK(goal, qpos, n_init_qpos=40)
-            if status == "Success":
-                break
-        else:
-            raise RuntimeError(f"no IK solution for the bottle grasp in the fridge: {status}")
-        q = self.agent.robot.get_qpos().clone()
-        q[0, :7] = torch.as_tensor(solutions[0][:7], dtype=q.dtype)
-        self.agent.robot.set_qpos(q)
-        self.agent.robot.set_qvel(torch.zeros_like(q))
-        closed = q.clone()
-        closed[0, 7:] = 0.0
-        self.agent.robot.set_joint_drive_targets(closed, self.agent.robot.active_joints)  # CPU: joints required
-        for _ in range(HOLD_STEPS[0]):
-            self._put_bottle(local_p)  # the bottle waits in place while the fingers close on it
-            self.scene.step()
-        for _ in range(HOLD_STEPS[1]):  # then it hangs in the fingers
-            self.scene.step()
+        hold_in_gripper(
+            self,
+            (g for t in turned for g in level_grasps_across(grasp, t.to_transformation_matrix()[:3, :3] @ into)),
+            lambda: self._put_bottle(local_p),
+            lambda box: box.name == self.bottle.name,
+            "the bottle grasp in the fridge",
+        )
 
     def near_misses(self) -> list[NearMiss]:
         """With the top door open: the bottle standing on the middle shelf where the solver puts it, lying on it
@@ -369,21 +343,13 @@ class PutBottleInFridgeEnv(ManiLongEnv):
 
 
 # ------------------------------------------------------------------------------------------------ solver
-def level_grasps(xyz, approach: np.ndarray) -> list[sapien.Pose]:
-    """The level TCP poses at ``xyz`` moving along the horizontal ``approach`` with the fingers closing
-    horizontally across it (round a vertical bar or an upright bottle), and the same turned half a turn about the
-    approach."""
-    across = np.cross([0.0, 0.0, 1.0], approach)
-    return [sapien.Pose(list(xyz), side_grasp_quat(approach, s * across)) for s in (1.0, -1.0)]
-
-
 def open_top_door(env: PutBottleInFridgeEnv, ex) -> None:
     """RLBench's waypoints 0-3: in front of the top door's handle, onto it and close (the level hand approaching
     along the fridge's +x, the fingers closing round the vertical bar), swing the door open along its arc to
     ``DOOR_SWING``, the hand turning with it, open and back off."""
     state = env.task_state()
     into = state["into"]
-    grasps = level_grasps(state["handle"], into)
+    grasps = level_grasps_across(state["handle"], into)
     approaches = [sapien.Pose(g.p - PRE_GRASP * into, g.q) for g in grasps]
     doors = env.door_obstacles()
     handle = tuple(name for name in doors if "handle" in name or "post" in name)
@@ -433,7 +399,7 @@ def solve_put_bottle_in_fridge(env: PutBottleInFridgeEnv, ex) -> None:
     candidates = []
     for turn in HAND_TURNS:
         approach = sapien.Pose(q=[math.cos(turn / 2), 0.0, 0.0, math.sin(turn / 2)]).to_transformation_matrix()
-        for hand in level_grasps(grasp, approach[:3, :3] @ into):
+        for hand in level_grasps_across(grasp, approach[:3, :3] @ into):
             hand_at = [sapien.Pose(p + BOTTLE_GRASP_Z * up, hand.q) for p in carried]  # upright, as gripped
             back = -PRE_GRASP * hand.to_transformation_matrix()[:3, 2]
             candidates.append(
