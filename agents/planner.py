@@ -203,10 +203,10 @@ class MotionPlanner:
         lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
         return bool((q[idx] >= lo - 1e-3).all() and (q[idx] <= hi + 1e-3).all())
 
-    def _ik_solutions(self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = 20) -> Iterator[np.ndarray]:
-        """Collision-free IK solutions within the joint limits (full joint vectors): closed-loop IK from ``qpos``,
-        then from a fixed, seeded set of start configurations (mplib's own IK restarts from an unseeded random
-        state)."""
+    def _ik_within_limits(self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = 20) -> Iterator[np.ndarray]:
+        """IK solutions within the joint limits (full joint vectors), collisions not checked: closed-loop IK from
+        ``qpos``, then from a fixed, seeded set of start configurations (mplib's own IK restarts from an unseeded
+        random state)."""
         idx = self.planner.move_group_joint_indices
         lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
         rng = np.random.default_rng(0)
@@ -215,11 +215,34 @@ class MotionPlanner:
             if k:
                 seed_q[idx] = rng.uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi))
             q = self._ik_near(goal_base, seed_q)
-            if q is None or not self._within_limits(q):
-                continue
-            self.planner.planning_world.set_qpos_all(q[idx])
+            if q is not None and self._within_limits(q):
+                yield q
+
+    def _collisions(self, q: np.ndarray) -> list[str]:
+        """The colliding pairs (robot link - obstacle or link) of the full joint vector ``q``, sorted."""
+        self.planner.planning_world.set_qpos_all(q[self.planner.move_group_joint_indices])
+        return sorted(
+            {
+                f"{r.link_name1}-{r.object_name2 if r.collision_type == 'normal_object' else r.link_name2}"
+                for r in self.planner.planning_world.collide_full()
+            }
+        )
+
+    def _ik_solutions(self, goal_base: np.ndarray, qpos: np.ndarray) -> Iterator[np.ndarray]:
+        """The collision-free ``_ik_within_limits``."""
+        for q in self._ik_within_limits(goal_base, qpos):
+            self.planner.planning_world.set_qpos_all(q[self.planner.move_group_joint_indices])
             if not self.planner.planning_world.collide_full():
                 yield q
+
+    def _unreachable_reason(self, goal_base: np.ndarray, qpos: np.ndarray) -> str:
+        """Why no collision-free IK solution reaches the goal: none within the joint limits (reach), or what the
+        first solution within them collides with (the obstacle in the way), so that failures can be counted by
+        cause."""
+        q = next(self._ik_within_limits(goal_base, qpos), None)
+        if q is None:
+            return "IK: no solution within the joint limits reaches the pose"
+        return f"IK: no collision-free solution reaches the pose (in the way: {', '.join(self._collisions(q)[:3])})"
 
     def _reachable(self, goal_base: np.ndarray, qpos: np.ndarray) -> bool:
         """Whether a collision-free IK solution exists (``_ik_solutions``, stopping at the first)."""
@@ -368,7 +391,7 @@ class MotionPlanner:
             # tens of thousands of steps toward an unreachable goal and still report success
             goal_base = self.planner.transform_goal_to_wrt_base(goal)
             if not self._reachable(goal_base, qpos):
-                return PlanResult(False, reason="IK: no collision-free solution reaches the pose")
+                return PlanResult(False, reason=self._unreachable_reason(goal_base, qpos))
             line = self._plan_linear(qpos, goal_base) if linear else None
             if line is not None and line.success:
                 return line

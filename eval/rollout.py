@@ -47,10 +47,11 @@ def action_record(action: Action) -> dict:
 
 def action_motion(action: Action, gripper_open: bool, held: tuple[str, ...]) -> Motion:
     """The motion an action asks for: its pose and, while the gripper is open, its half turn about the approach
-    axis (an open parallel-jaw gripper is the same after it); collision-checked around all but what is held, or a
-    straight TCP line without collision checking."""
+    axis (an open parallel-jaw gripper is the same after it), and its equivalents where neither can be reached;
+    collision-checked around all but what is held, or a straight TCP line without collision checking."""
     goals = (sapien.Pose(action.pose),) + ((sapien.Pose(action.pose @ HALF_TURN),) if gripper_open else ())
-    return Motion(goals, action.collision, not action.collision, held)
+    fallbacks = tuple(sapien.Pose(p) for p in action.equivalents)
+    return Motion(goals, action.collision, not action.collision, held, fallbacks)
 
 
 def crash_reason(err: Exception) -> str:

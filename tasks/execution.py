@@ -40,13 +40,16 @@ class Motion:
     collision: bool = True
     linear: bool = False
     ignore: tuple[str, ...] = ()
+    fallbacks: tuple[sapien.Pose, ...] = ()
+    """goals tried in this order where none of ``goals`` can be reached (a held cup turned about its axis)"""
 
 
 def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_q: np.ndarray) -> PlanResult:
     """Plans from ``qpos`` to the first reachable of the motion's goals, tried from the orientation nearest the
-    TCP's current quaternion ``tcp_q``; a failed result's reason lists every goal's."""
+    TCP's current quaternion ``tcp_q``, then of its fallbacks in their order; a failed result's reason lists every
+    goal's."""
     reasons = []
-    for goal in sorted(motion.goals, key=lambda g: -abs(float(np.dot(g.q, tcp_q)))):
+    for goal in sorted(motion.goals, key=lambda g: -abs(float(np.dot(g.q, tcp_q)))) + list(motion.fallbacks):
         result = planner.plan(qpos, goal, collision=motion.collision, linear=motion.linear, ignore=motion.ignore)
         if result.success:
             return result

@@ -12,7 +12,14 @@ from manilong_ms.demos import load_demo
 from manilong_ms.geometry import HALF_TURN, pose_matrix, yaw_about
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation
-from manilong_ms.policy.base import HalfTurn, carried_by, demo_table, relative_pose
+from manilong_ms.policy.base import (
+    SYMMETRY_TURNS,
+    HalfTurn,
+    carried_by,
+    demo_table,
+    relative_pose,
+    turned_about_held,
+)
 from manilong_ms.policy.oracle import OraclePolicy
 
 TASK = "ManiLong-CloseJar-v1"
@@ -67,6 +74,28 @@ def test_the_half_turn_is_read_from_where_each_executed_pose_was_reached():
     half_turn.executed(asked @ HALF_TURN)
     half_turn.observe(asked)  # reached as the other form: back to the demo's
     assert not half_turn.turned
+
+
+def test_a_held_cups_equivalent_goals_turn_it_about_its_own_axis_where_it_is():
+    """The other goals offered for a held cup keep the cup where the action puts it, its axis where it was, and
+    turn it about that axis by each of the listed turns; the hand moves round it."""
+    level = np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    pose = yaw_about(0.7, np.zeros(3), np.array([0.3, -0.1, 0.4])) @ level  # a level hand, pointing turned
+    grasp = np.linalg.inv(level) @ yaw_about(1.1, np.zeros(3), np.array([0.0, 0.0, -0.05]))  # the cup, upright
+    grasp[:3, 3] = [0.01, -0.004, 0.036]  # its base's centre a little off the TCP's axis
+    cup = pose @ grasp
+    goals = turned_about_held(pose, grasp, 0)
+    assert len(goals) == len(SYMMETRY_TURNS)
+    for goal, turn in zip(goals, SYMMETRY_TURNS, strict=True):
+        moved = goal @ grasp
+        np.testing.assert_allclose(moved[:3, 3], cup[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(moved[:3, 2], cup[:3, 2], atol=1e-9)
+        relative = cup[:3, :3].T @ moved[:3, :3]
+        assert np.arctan2(relative[1, 0], relative[0, 0]) == pytest.approx(turn)
+        assert np.linalg.norm(goal[:3, 3] - pose[:3, 3]) > 1e-3, "the hand goes round the cup"
+    quarter = turned_about_held(pose, grasp, 4)  # a block: its quarter turns only
+    np.testing.assert_allclose(np.stack(quarter), np.stack(goals[-2:]), atol=1e-12)
+    assert turned_about_held(pose, grasp, None) == () and turned_about_held(pose, grasp, 2) == ()
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@ import sapien
 
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.agents.planner import GOAL_MARGIN, Box, MotionPlanner
+from manilong_ms.tasks.execution import Motion, plan_to_goals
 from manilong_ms.tasks.sampling import top_down_quat
 from manilong_ms.tasks.solver import SolverExecutor, SolverFailed, run_solver
 
@@ -39,7 +40,7 @@ def test_reachable_pose_is_planned_and_reached(env, planner):
 
 def test_unreachable_pose_is_a_failed_result(planner, env):
     result = planner.plan(_qpos(env), sapien.Pose([1.5, 0.0, 0.2], top_down_quat(0.0)))
-    assert not result.success and "IK" in result.reason
+    assert not result.success and "no solution within the joint limits" in result.reason, "out of reach, not blocked"
     with pytest.raises(ValueError, match="4x4"):
         planner.plan(_qpos(env), np.eye(3))
 
@@ -55,9 +56,32 @@ def test_collision_flag_switches_obstacles(planner, env):
     blocked = planner.plan(_qpos(env), goal, collision=True)
     free = planner.plan(_qpos(env), goal, collision=False)
     assert not blocked.success
+    assert "in the way: " in blocked.reason and "-wall" in blocked.reason, "the failure names what blocks the pose"
     assert free.success
     planner.set_obstacles([])
     assert planner.plan(_qpos(env), goal, collision=True).success
+
+
+def test_fallback_goals_are_tried_only_where_no_goal_can_be_reached(planner, env):
+    blocked = sapien.Pose([0.0, 0.2, 0.1], top_down_quat(0.0))
+    other = sapien.Pose([0.0, -0.2, 0.1], top_down_quat(0.0))
+    planner.set_obstacles([Box("wall", (0.1, 0.1, 0.1), sapien.Pose([0.0, 0.2, 0.1]))])
+    q = _qpos(env)
+
+    def reached(result) -> np.ndarray:
+        full = q.copy()
+        full[: result.path.shape[1]] = result.path[-1]
+        return planner._ee_pose(full)[:3]
+
+    base = planner.planner.transform_goal_to_wrt_base
+    result = plan_to_goals(planner, q, Motion((blocked,), fallbacks=(other,)), blocked.q)
+    assert result.success
+    np.testing.assert_allclose(reached(result), base(np.hstack([other.p, other.q]))[:3], atol=3e-3)
+    planner.set_obstacles([])
+    result = plan_to_goals(planner, q, Motion((blocked,), fallbacks=(other,)), blocked.q)
+    np.testing.assert_allclose(reached(result), base(np.hstack([blocked.p, blocked.q]))[:3], atol=3e-3)
+    failed = plan_to_goals(planner, q, Motion((sapien.Pose([1.5, 0.0, 0.2], top_down_quat(0.0)),)), blocked.q)
+    assert not failed.success
 
 
 def test_executor_raises_solver_failed_with_label(env, planner):

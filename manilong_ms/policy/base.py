@@ -21,7 +21,7 @@ from tensordict import TensorDict
 from manilong_ms.decompose import Phase
 from manilong_ms.demos import Demo
 from manilong_ms.frames import demo_frames
-from manilong_ms.geometry import HALF_TURN, poses_near
+from manilong_ms.geometry import HALF_TURN, poses_near, yaw_about
 from manilong_ms.observation import Observation, Segmentation
 
 
@@ -34,6 +34,30 @@ class Action:
     collision: bool
     demo_step: int | None = None
     """the demo decision frame the action was derived from (diagnostics)"""
+    equivalents: tuple[np.ndarray, ...] = ()
+    """TCP poses (4, 4) that put the held object where ``pose`` does, turned about its axis of symmetry
+    (``turned_about_held``), tried in order where ``pose`` cannot be reached"""
+
+
+SYMMETRY_TURNS = tuple(np.radians([15, -15, 30, -30, 45, -45, 60, -60, 75, -75, 90, -90]))
+"""the turns of a held object symmetric about its axis (a cup, a bottle) that ``turned_about_held`` offers, least
+first; within 90 degrees, so that ``HalfTurn`` never takes the turned hand for a half-turned one (a tray's half
+turn is not offered)"""
+
+
+def turned_about_held(pose: np.ndarray, grasp: np.ndarray, order: int | None) -> tuple[np.ndarray, ...]:
+    """The TCP goals equivalent to ``pose`` (4x4) for an object held as ``grasp`` (its pose in the TCP's frame)
+    that looks the same turned about its own z axis (``order`` 0: by any angle, n: by multiples of 2 pi / n, None:
+    not symmetric): ``pose`` with the object turned about that axis by each of ``SYMMETRY_TURNS`` that is such a
+    turn (a block's quarter turns, none of a tray's half turns). A demo's place pose of a cup may be out of reach,
+    or in a wall, in the live layout while the cup turned is not."""
+    if order is None:
+        return ()
+    turns = [
+        t for t in SYMMETRY_TURNS if order == 0 or abs(t * order / (2 * np.pi) - round(t * order / (2 * np.pi))) < 1e-6
+    ]
+    origin = np.zeros(3)
+    return tuple(pose @ grasp @ yaw_about(turn, origin, origin) @ np.linalg.inv(grasp) for turn in turns)
 
 
 Estimator = Literal["learned", "registration", "hybrid"]
@@ -165,6 +189,10 @@ def relative_pose(
     raise ValueError(f"a {carry!r} frame's action is carried by its region, not by the gripper")
 
 
+HALF_TURN_DOT = -0.5
+"""``HalfTurn`` takes a reached TCP whose x axis is more than 120 degrees from the asked one's for the other form"""
+
+
 class HalfTurn:
     """Whether the live gripper stands half a turn about its approach axis from the demo's. The rollout offers an
     open gripper's goal and its half turn (``rollout.action_motion``) and the planner reaches the one nearer the
@@ -177,7 +205,8 @@ class HalfTurn:
         self._asked: np.ndarray | None = None
 
     def observe(self, live_tcp: np.ndarray) -> None:
-        if self._asked is not None and float(np.dot(self._asked[:3, 0], live_tcp[:3, 0])) < 0.0:
+        # the other form is half a turn round; a goal's equivalent for a held cup is at most a quarter turn round
+        if self._asked is not None and float(np.dot(self._asked[:3, 0], live_tcp[:3, 0])) < HALF_TURN_DOT:
             self.turned = not self.turned
         self._asked = None
 

@@ -40,6 +40,7 @@ from manilong_ms.policy.base import (
     interaction_pose,
     register_policy,
     relative_pose,
+    turned_about_held,
 )
 from manilong_ms.tasks.registry import get_task
 
@@ -93,8 +94,9 @@ class OraclePolicy(Policy):
         self.half_turn.observe(obs.tcp_pose)
         target = self.table["action"][k].double().numpy()
         collision = bool(self.table["collision"][k])
+        equivalents: tuple[np.ndarray, ...] = ()
         if self.carry[k] == "region":
-            pose, reference = self._carry_by_region(k, target, obs, seg)
+            pose, reference, equivalents = self._carry_by_region(k, target, obs, seg)
         else:
             tcp = self.table["tcp"][k].double().numpy()
             pose = relative_pose(self.carry[k], obs.tcp_pose, tcp, target, self.half_turn.turned)
@@ -106,6 +108,7 @@ class OraclePolicy(Policy):
             gripper_open=bool(self.table["action_gripper_open"][k] > 0.5),
             collision=collision,
             demo_step=k,
+            equivalents=equivalents,
         )
 
     def region(self, k: int, live_names: set[str]) -> str:
@@ -129,19 +132,21 @@ class OraclePolicy(Policy):
 
     def _carry_by_region(
         self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation
-    ) -> tuple[np.ndarray, str]:
+    ) -> tuple[np.ndarray, str, tuple[np.ndarray, ...]]:
+        """The live pose, what carried it, and its equivalents for a held object symmetric about its axis."""
         pose, reference = self._region_pose(k, target, obs, seg)
         pose = self.half_turn.live(pose)
         frame = self.demo.decisions[k]
         demo_tcp = self.half_turn.live(self.table["tcp"][k].double().numpy())  # turned as the live hand is
+        equivalents: tuple[np.ndarray, ...] = ()
         for name in held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"]):
             demo_grasp = np.linalg.inv(demo_tcp) @ pose_array_matrix(frame["poses"][name])
-            live = symmetric_equivalent(
-                pose_array_matrix(seg.poses[name]), obs.tcp_pose @ demo_grasp, self.symmetry_of(name)
-            )
+            order = self.symmetry_of(name)
+            live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), obs.tcp_pose @ demo_grasp, order)
             live_grasp = np.linalg.inv(obs.tcp_pose) @ live
             pose = pose @ demo_grasp @ np.linalg.inv(live_grasp)
-        return pose, reference
+            equivalents = turned_about_held(pose, live_grasp, order)
+        return pose, reference, equivalents
 
     def _region_pose(self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation) -> tuple[np.ndarray, str]:
         frame = self.demo.decisions[k]

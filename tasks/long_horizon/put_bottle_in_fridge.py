@@ -49,11 +49,15 @@ from manilong_ms.tasks.solver import SolverFailed
 
 FRIDGE_XY = (0.20, -0.12)  # the fridge's centre ...
 FRIDGE_XY_RANGE = (0.02, 0.03)  # ... +- these (uniform)
-FRIDGE_YAW = math.atan2(FRIDGE_XY[1] - ROBOT_BASE.p[1], FRIDGE_XY[0] - ROBOT_BASE.p[0])
-"""The fridge's nominal yaw: its open front faces the robot's base, so that the opened top door (hinged on the
-fridge's right front edge) stands about 0.17 m to the right of the base, clear of the elbow while the arm lifts the
-bottle and carries it in (turned 15 degrees further left, the door pointed at the base and the elbow met it)."""
-FRIDGE_YAW_RANGE = math.pi / 18  # ... turned by up to this either way
+FACING_BASE = math.atan2(FRIDGE_XY[1] - ROBOT_BASE.p[1], FRIDGE_XY[0] - ROBOT_BASE.p[0])
+FRIDGE_YAW = FACING_BASE - math.radians(6.5)
+"""The fridge's nominal yaw: its open front faces the robot's base turned 6.5 degrees to the right, so that the
+opened top door (hinged on the fridge's right front edge) stands to the right of the base, clear of the elbow while
+the arm lifts the bottle and carries it in. The solver's success by the yaw off facing the base (100 seeds, yaw
+uniform within +-10 degrees of it; 12 more in -16..-10): 34 of 34 in -10..-3 degrees; turned further left, the arm's
+forearm meets the opened door on the lift and carry (20 of 57 failed from -3 to +10); further right, the arm cannot
+get round the door to the handle and back (8 of 12 from -16 to -10)."""
+FRIDGE_YAW_RANGE = math.radians(4)  # ... turned by up to this either way
 NOMINAL_FRIDGE = sapien.Pose(p=[*FRIDGE_XY, 0.0], q=[math.cos(FRIDGE_YAW / 2), 0.0, 0.0, math.sin(FRIDGE_YAW / 2)])
 BOTTLE_X = (-0.25, -0.21)  # the bottle stands upright uniformly in this fridge-frame x and y range: in front
 BOTTLE_Y = (0.02, 0.12)  # of the fridge's left half, under the top door's sweep (which passes above it)
@@ -106,8 +110,9 @@ class PutBottleInFridgeEnv(ManiLongEnv):
       in front of it.
 
     **Randomizations:**
-    - the fridge's centre is uniform in x in [0.18, 0.22], y in [-0.15, -0.09] and its yaw uniform within
-      +-pi/18 of facing the robot's base (its open front towards the base). RLBench stands the fridge's front
+    - the fridge's centre is uniform in x in [0.18, 0.22], y in [-0.15, -0.09] and its yaw uniform in
+      [-10.5, -2.5] degrees off facing the robot's base (its open front towards the base, turned right:
+      ``FRIDGE_YAW``). RLBench stands the fridge's front
       0.82 m from the Panda's base and turns it by up to +-pi/4; the xArm7 (base at (-0.45, 0, 0), about 0.65 m
       of reach with a downward hand, 0.8 m with a level one) needs the bottle's place in the compartment (about
       0.6 m from its base, 0.46 m up) within reach of a level hand, and the handle of the opened door, which
