@@ -32,6 +32,13 @@ FREE_PATH_TRIES = 3
 """goal configurations a free path is planned to, best first, before mplib's own goal"""
 UNWIND_TRIES = 4
 """plans tried to unwind a free path's wound joints (``MotionPlanner._unwound``)"""
+IK_RESTARTS = 20
+"""seeded IK restarts whose distinct collision-free solutions a free path may end in (``_free_path_goals``)"""
+REACH_RESTARTS = 200
+"""seeded IK restarts before a pose counts as unreachable: a pose amid obstacles may have collision-free solutions
+on only a small part of the arm's redundancy, which 20 restarts miss (``tests/test_planner.py``: three boxes over
+the table). The first 20 are ``IK_RESTARTS``'s, so a pose those reach gets the same solution; 200 take 0.15 s
+where none is collision-free."""
 OMPL_SEED = 1
 """the seed OMPL's sampler starts from at every RRT-Connect plan (``_seeded_ompl``)"""
 
@@ -157,6 +164,11 @@ class MotionPlanner:
         self._boxes = {b.name: b for b in boxes}
         self._set_enabled(list(self._boxes), True)
 
+    def _named(self, objects: tuple[str, ...]) -> list[str]:
+        """The obstacles that make up the ``objects``: a box of that name, or one of its parts (``<name>_<part>``:
+        a tray's boxes, a door's), so that a rollout that names what the gripper holds leaves all of it out."""
+        return [b for b in self._boxes if any(b == n or b.startswith(f"{n}_") for n in objects)]
+
     def _set_enabled(self, names: list[str], enabled: bool) -> None:
         for name in names:
             if enabled:
@@ -203,7 +215,9 @@ class MotionPlanner:
         lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
         return bool((q[idx] >= lo - 1e-3).all() and (q[idx] <= hi + 1e-3).all())
 
-    def _ik_within_limits(self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = 20) -> Iterator[np.ndarray]:
+    def _ik_within_limits(
+        self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = IK_RESTARTS
+    ) -> Iterator[np.ndarray]:
         """IK solutions within the joint limits (full joint vectors), collisions not checked: closed-loop IK from
         ``qpos``, then from a fixed, seeded set of start configurations (mplib's own IK restarts from an unseeded
         random state)."""
@@ -228,9 +242,11 @@ class MotionPlanner:
             }
         )
 
-    def _ik_solutions(self, goal_base: np.ndarray, qpos: np.ndarray) -> Iterator[np.ndarray]:
+    def _ik_solutions(
+        self, goal_base: np.ndarray, qpos: np.ndarray, restarts: int = IK_RESTARTS
+    ) -> Iterator[np.ndarray]:
         """The collision-free ``_ik_within_limits``."""
-        for q in self._ik_within_limits(goal_base, qpos):
+        for q in self._ik_within_limits(goal_base, qpos, restarts):
             self.planner.planning_world.set_qpos_all(q[self.planner.move_group_joint_indices])
             if not self.planner.planning_world.collide_full():
                 yield q
@@ -239,27 +255,31 @@ class MotionPlanner:
         """Why no collision-free IK solution reaches the goal: none within the joint limits (reach), or what the
         first solution within them collides with (the obstacle in the way), so that failures can be counted by
         cause."""
-        q = next(self._ik_within_limits(goal_base, qpos), None)
+        q = next(self._ik_within_limits(goal_base, qpos, REACH_RESTARTS), None)
         if q is None:
             return "IK: no solution within the joint limits reaches the pose"
         return f"IK: no collision-free solution reaches the pose (in the way: {', '.join(self._collisions(q)[:3])})"
 
     def _reachable(self, goal_base: np.ndarray, qpos: np.ndarray) -> bool:
-        """Whether a collision-free IK solution exists (``_ik_solutions``, stopping at the first)."""
-        return next(self._ik_solutions(goal_base, qpos), None) is not None
+        """Whether a collision-free IK solution exists (``_ik_solutions`` with ``REACH_RESTARTS``, stopping at the
+        first)."""
+        return next(self._ik_solutions(goal_base, qpos, REACH_RESTARTS), None) is not None
 
     def _free_path_goals(self, goal_base: np.ndarray, qpos: np.ndarray) -> list[np.ndarray]:
         """The arm configurations a free (RRT-Connect) path is planned to, best first: the distinct
-        ``_ik_solutions``, those with ``GOAL_MARGIN`` of range left on every joint first, then the nearest to
-        ``qpos``. mplib's own goal takes a random IK branch (TurnTap's approach ended with the base turned by 6.1
-        rad and the wrist at its limit, with no range left for the straight turns after it), so the same episode
-        ended in different configurations from run to run."""
+        ``_ik_solutions`` (of ``REACH_RESTARTS`` where ``IK_RESTARTS`` find none), those with ``GOAL_MARGIN`` of
+        range left on every joint first, then the nearest to ``qpos``. mplib's own goal takes a random IK branch
+        (TurnTap's approach ended with the base turned by 6.1 rad and the wrist at its limit, with no range left for
+        the straight turns after it), so the same episode ended in different configurations from run to run."""
         idx = self.planner.move_group_joint_indices
         lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
         goals: list[np.ndarray] = []
-        for q in self._ik_solutions(goal_base, qpos):
-            if all(np.abs(q[idx] - g).max() > 1e-2 for g in goals):
-                goals.append(q[idx])
+        for restarts in (IK_RESTARTS, REACH_RESTARTS):
+            for q in self._ik_solutions(goal_base, qpos, restarts):
+                if all(np.abs(q[idx] - g).max() > 1e-2 for g in goals):
+                    goals.append(q[idx])
+            if goals:
+                break
 
         def key(q: np.ndarray) -> tuple[float, float]:
             margin = float(np.minimum(q - lo, hi - q).min())
@@ -365,6 +385,55 @@ class MotionPlanner:
         _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
         return PlanResult(True, positions, "", "linear")
 
+    def _self_motion(self, qpos: np.ndarray, end: np.ndarray, step: float = 0.05) -> np.ndarray | None:
+        """A joint path from ``qpos`` to the full joint vector ``end`` (another configuration with the TCP at the
+        same pose) that keeps the TCP there: closed-loop IK at that pose from configurations interpolated between
+        the two, every ``step`` rad of the joint that moves most, collision-checked and time-parameterised; None
+        where the IK leaves the pose or its branch, or collides."""
+        idx = self.planner.move_group_joint_indices
+        pose = self._ee_pose(qpos)
+        n = max(2, int(np.ceil(np.abs(end[idx] - qpos[idx]).max() / step)))
+        path, q = [qpos[idx].copy()], qpos.copy()
+        world = self.planner.planning_world
+        for i in range(1, n + 1):
+            seed = q.copy()
+            seed[idx] = qpos[idx] + (end[idx] - qpos[idx]) * i / n
+            nxt = self._ik_near(pose, seed)
+            if nxt is None or not self._within_limits(nxt) or np.abs(nxt[idx] - q[idx]).max() > 2 * step:
+                return None
+            world.set_qpos_all(nxt[idx])
+            if world.collide():
+                return None
+            q = nxt
+            path.append(q[idx].copy())
+        _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
+        return positions
+
+    def _line_after_self_motion(self, qpos: np.ndarray, goal_base: np.ndarray, check: list[str]) -> PlanResult:
+        """A straight TCP line to the goal from another arm configuration at the TCP's present pose, reached by a
+        ``_self_motion`` (the TCP, and what the gripper holds, stay put while the elbow moves round) checked against
+        the obstacles ``check`` as well: the demo's straight descent with a tray, repeated from a live grasp, met
+        the arm itself (link2 against link6) in the configuration it started from, not in another."""
+        idx = self.planner.move_group_joint_indices
+        start = self._ee_pose(qpos)
+        reason = "self-motion: no other configuration at the start pose"
+        for q1 in self._ik_solutions(start, qpos):
+            if np.abs(q1[idx] - qpos[idx]).max() < 0.05:
+                continue
+            line = self._plan_linear(q1, goal_base)
+            if not line.success:
+                reason = f"self-motion: {line.reason} from the other configurations"
+                continue
+            self._set_enabled(check, True)
+            try:
+                motion = self._self_motion(qpos, q1)
+            finally:
+                self._set_enabled(check, False)
+            if motion is not None:
+                return PlanResult(True, np.vstack([motion, line.path]), "", "self_motion+linear")
+            reason = "self-motion: the elbow cannot move round clear of the scene"
+        return PlanResult(False, reason=reason)
+
     def plan(
         self,
         qpos: np.ndarray,
@@ -372,6 +441,7 @@ class MotionPlanner:
         collision: bool = True,
         linear: bool = False,
         ignore: tuple[str, ...] = (),
+        self_motion: bool = False,
     ) -> PlanResult:
         """Plans from the full joint vector ``qpos`` (arm + fingers) to the world-frame TCP ``target``.
 
@@ -379,12 +449,15 @@ class MotionPlanner:
         the line meets a singularity, never on a free path; otherwise a screw motion, then a straight joint-space
         path to one of the goal configurations (``_free_path_goals``), then RRT-Connect.
         ``collision=False`` plans against the robot itself only (RLBench's ``ignore_collisions``);
-        ``ignore`` names obstacles to leave out (e.g. the object about to be grasped).
+        ``ignore`` names objects to leave out (e.g. the object about to be grasped; ``_named``).
+        ``self_motion``: where a linear move's line and screw fail, the line from another arm configuration at the
+        start pose, reached first by moving the elbow round with the TCP held (``_line_after_self_motion``;
+        checked against the obstacles but ``ignore`` even without ``collision``).
         """
         pose = as_pose(target)
         goal = np.hstack([pose.p, pose.q])
         qpos = np.asarray(qpos, dtype=np.float64).copy()
-        disabled = list(self._boxes) if not collision else [n for n in ignore if n in self._boxes]
+        disabled = list(self._boxes) if not collision else self._named(ignore)
         self._set_enabled(disabled, False)
         try:
             # IK first: it is bounded (a fixed number of restarts), while mplib's screw loop can wander for
@@ -401,6 +474,12 @@ class MotionPlanner:
                 return PlanResult(True, path, "", "screw")
             screw_reason = res["status"] if res["status"] != "Success" else "ended off target or jumped"
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
+                if self_motion:
+                    check = [n for n in disabled if n not in self._named(ignore)]
+                    after = self._line_after_self_motion(qpos, goal_base, check)
+                    if after.success:
+                        return after
+                    return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}; {after.reason}")
                 return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}")
             ends = self._free_path_goals(goal_base, qpos)[:FREE_PATH_TRIES]
             for end in ends:

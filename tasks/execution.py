@@ -42,6 +42,8 @@ class Motion:
     ignore: tuple[str, ...] = ()
     fallbacks: tuple[sapien.Pose, ...] = ()
     """goals tried in this order where none of ``goals`` can be reached (a held cup turned about its axis)"""
+    self_motion: bool = False
+    """a linear motion whose line fails may start from another arm configuration (``MotionPlanner.plan``)"""
 
 
 def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_q: np.ndarray) -> PlanResult:
@@ -50,7 +52,9 @@ def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_
     goal's."""
     reasons = []
     for goal in sorted(motion.goals, key=lambda g: -abs(float(np.dot(g.q, tcp_q)))) + list(motion.fallbacks):
-        result = planner.plan(qpos, goal, collision=motion.collision, linear=motion.linear, ignore=motion.ignore)
+        result = planner.plan(
+            qpos, goal, motion.collision, motion.linear, motion.ignore, self_motion=motion.self_motion
+        )
         if result.success:
             return result
         reasons.append(result.reason)

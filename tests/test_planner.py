@@ -4,7 +4,7 @@ import pytest
 import sapien
 
 import manilong_ms.tasks  # noqa: F401
-from manilong_ms.agents.planner import GOAL_MARGIN, Box, MotionPlanner
+from manilong_ms.agents.planner import GOAL_MARGIN, IK_RESTARTS, Box, MotionPlanner
 from manilong_ms.tasks.execution import Motion, plan_to_goals
 from manilong_ms.tasks.sampling import top_down_quat
 from manilong_ms.tasks.solver import SolverExecutor, SolverFailed, run_solver
@@ -62,6 +62,16 @@ def test_collision_flag_switches_obstacles(planner, env):
     assert planner.plan(_qpos(env), goal, collision=True).success
 
 
+def test_ignoring_an_object_leaves_out_every_box_of_it_and_nothing_else(planner, env):
+    goal = sapien.Pose([0.0, 0.2, 0.1], top_down_quat(0.0))
+    planner.set_obstacles(
+        [Box("tray_0", (0.1, 0.1, 0.02), sapien.Pose([0.0, 0.2, 0.1])), Box("tray_1", (0.1, 0.02, 0.1), goal)]
+    )
+    assert planner.plan(_qpos(env), goal, ignore=("tray",)).success, "a held tray's boxes are its parts"
+    assert not planner.plan(_qpos(env), goal, ignore=("tra",)).success
+    assert not planner.plan(_qpos(env), goal, ignore=("tray_0",)).success, "one part left out, the other in the way"
+
+
 def test_fallback_goals_are_tried_only_where_no_goal_can_be_reached(planner, env):
     blocked = sapien.Pose([0.0, 0.2, 0.1], top_down_quat(0.0))
     other = sapien.Pose([0.0, -0.2, 0.1], top_down_quat(0.0))
@@ -82,6 +92,47 @@ def test_fallback_goals_are_tried_only_where_no_goal_can_be_reached(planner, env
     np.testing.assert_allclose(reached(result), base(np.hstack([blocked.p, blocked.q]))[:3], atol=3e-3)
     failed = plan_to_goals(planner, q, Motion((sapien.Pose([1.5, 0.0, 0.2], top_down_quat(0.0)),)), blocked.q)
     assert not failed.success
+
+
+def test_a_pose_whose_clear_ik_solutions_are_few_is_reached(planner, env):
+    """Three boxes over the table leave the arm's redundancy few collision-free ways to the pose: none among the
+    first ``IK_RESTARTS`` seeded restarts, some among ``REACH_RESTARTS``; the pose is reachable and planned."""
+    goal = sapien.Pose([-0.071, 0.096, 0.142], [0.0, 0.98779, -0.155788, 0.0])
+    planner.set_obstacles(
+        [
+            Box("b0", (0.097, 0.033, 0.1), sapien.Pose([-0.072, 0.169, 0.485])),
+            Box("b1", (0.107, 0.107, 0.055), sapien.Pose([-0.089, 0.023, 0.464])),
+            Box("b2", (0.104, 0.063, 0.08), sapien.Pose([-0.053, -0.288, 0.547])),
+        ]
+    )
+    q = _qpos(env).astype(np.float64)
+    goal_base = planner.planner.transform_goal_to_wrt_base(np.hstack([goal.p, goal.q]))
+    assert next(planner._ik_solutions(goal_base, q, IK_RESTARTS), None) is None
+    assert planner.reachable(goal, q)
+    assert planner.plan(q, goal).success
+
+
+def test_a_straight_line_blocked_in_one_arm_configuration_is_made_from_another(planner, env):
+    """From this configuration the arm meets the table 73 % along the line; with ``self_motion`` the elbow first
+    moves round with the TCP held, then the line is made. The TCP never leaves the segment."""
+    q = _qpos(env).astype(np.float64)
+    q[:7] = [-0.756, -1.891, -0.787, 2.485, 1.128, 1.05, -2.599]
+    goal_base = np.array([-0.6087, 0.2267, 0.2064, 0.9517, -0.2341, -0.0882, 0.1781])
+    goal_base[3:] /= np.linalg.norm(goal_base[3:])
+    robot = env.unwrapped.agent.robot.pose
+    target = sapien.Pose(robot.p[0].numpy(), robot.q[0].numpy()) * sapien.Pose(goal_base[:3], goal_base[3:])
+    plain = planner.plan(q, target, linear=True)
+    assert not plain.success and "collision" in plain.reason
+    result = planner.plan(q, target, linear=True, self_motion=True)
+    assert result.success and result.method == "self_motion+linear"
+    start, full = planner._ee_pose(q)[:3], q.copy()
+    axis = (goal_base[:3] - start) / np.linalg.norm(goal_base[:3] - start)
+    for row in result.path:
+        full[:7] = row
+        offset = planner._ee_pose(full)[:3] - start
+        assert np.linalg.norm(offset - np.dot(offset, axis) * axis) < 0.005, "the TCP stays on the line"
+    np.testing.assert_allclose(planner._ee_pose(full)[:3], goal_base[:3], atol=3e-3)
+    assert np.abs(result.path[len(result.path) // 2] - q[:7]).max() > 0.3, "the arm moved round"
 
 
 def test_executor_raises_solver_failed_with_label(env, planner):
