@@ -63,11 +63,13 @@ def _seeded_ompl() -> None:
 
 @dataclass(frozen=True)
 class Box:
-    """A box obstacle: name, half extents (3,) and world pose."""
+    """A box obstacle: name, half extents (3,) and world pose; ``part_of``: the free object it is one of several
+    boxes of (a tray's), so that naming that object in ``ignore`` leaves out all of them."""
 
     name: str
     half_size: tuple[float, float, float]
     pose: sapien.Pose
+    part_of: str = ""
 
 
 @dataclass
@@ -165,9 +167,10 @@ class MotionPlanner:
         self._set_enabled(list(self._boxes), True)
 
     def _named(self, objects: tuple[str, ...]) -> list[str]:
-        """The obstacles that make up the ``objects``: a box of that name, or one of its parts (``<name>_<part>``:
-        a tray's boxes, a door's), so that a rollout that names what the gripper holds leaves all of it out."""
-        return [b for b in self._boxes if any(b == n or b.startswith(f"{n}_") for n in objects)]
+        """The obstacles that make up the ``objects``: a box of that name, or one that is ``part_of`` it (a tray's
+        five), so that a rollout that names what the gripper holds leaves all of it out. A door's boxes are not
+        parts of the door link: a held door turns about its hinge, it does not go with the hand."""
+        return [name for name, box in self._boxes.items() if name in objects or box.part_of in objects]
 
     def _set_enabled(self, names: list[str], enabled: bool) -> None:
         for name in names:

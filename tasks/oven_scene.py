@@ -198,7 +198,10 @@ class OvenEnv(ManiLongEnv):
         rack = np_pose(self.rack, env_index)
         boxes += [Box(f"rack_{part}", half, rack * sapien.Pose(p=c)) for part, half, c in rack_boxes()]
         tray = np_pose(self.tray, env_index)
-        boxes += [Box(f"tray_{i}", half, tray * sapien.Pose(p=c)) for i, (half, c) in enumerate(tray_boxes())]
+        boxes += [
+            Box(f"tray_{i}", half, tray * sapien.Pose(p=c), part_of=self.tray.name)
+            for i, (half, c) in enumerate(tray_boxes())
+        ]
         return super().planning_obstacles(env_index) + boxes
 
     def door_obstacles(self) -> tuple[str, ...]:

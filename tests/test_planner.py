@@ -65,11 +65,15 @@ def test_collision_flag_switches_obstacles(planner, env):
 def test_ignoring_an_object_leaves_out_every_box_of_it_and_nothing_else(planner, env):
     goal = sapien.Pose([0.0, 0.2, 0.1], top_down_quat(0.0))
     planner.set_obstacles(
-        [Box("tray_0", (0.1, 0.1, 0.02), sapien.Pose([0.0, 0.2, 0.1])), Box("tray_1", (0.1, 0.02, 0.1), goal)]
+        [
+            Box("tray_0", (0.1, 0.1, 0.02), sapien.Pose([0.0, 0.2, 0.1]), part_of="tray"),
+            Box("tray_1", (0.1, 0.02, 0.1), goal, part_of="tray"),
+        ]
     )
     assert planner.plan(_qpos(env), goal, ignore=("tray",)).success, "a held tray's boxes are its parts"
-    assert not planner.plan(_qpos(env), goal, ignore=("tra",)).success
     assert not planner.plan(_qpos(env), goal, ignore=("tray_0",)).success, "one part left out, the other in the way"
+    planner.set_obstacles([Box("door_0_plate", (0.1, 0.1, 0.1), goal)])
+    assert not planner.plan(_qpos(env), goal, ignore=("door",)).success, "a held door link is still in the way"
 
 
 def test_fallback_goals_are_tried_only_where_no_goal_can_be_reached(planner, env):
