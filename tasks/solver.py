@@ -100,10 +100,14 @@ def run_solver(
     on_decision: Callable[[str, bool], None] | None = None,
     planner: MotionPlanner | None = None,
 ) -> SolveOutcome:
-    """Resets ``env`` with ``seed`` and runs its task's scripted solver; returns the outcome."""
+    """Resets ``env`` with ``seed`` and runs its task's scripted solver; returns the outcome. A single env is rebuilt
+    for the episode, as the rollouts' are (``execution.SceneBatch.reset``): after a plain reset PhysX keeps contact
+    state from the episodes before, and SlideCabinetOpenAndPlaceCups' seed 21 failed after seeds 0-20 in the same env
+    and succeeded in a new one."""
     base = env.unwrapped
     start = time.perf_counter()
-    env.reset(seed=seed, options=options or {})
+    rebuild = dict(reconfigure=True) if base.num_envs == 1 else {}
+    env.reset(seed=seed, options=dict(options or {}, **rebuild))
     if planner is None:
         planner = MotionPlanner.for_env(env)
     else:  # a planner reused across episodes must not check a solver's moves against the previous episode's scene

@@ -244,3 +244,22 @@ def test_a_free_move_is_a_joint_space_line_where_one_is_clear_and_the_same_every
     around = planner._free_path_to(end, start)
     assert around is not None and np.allclose((around[-1] - end + np.pi) % (2 * np.pi) - np.pi, 0, atol=1e-3)
     assert all(np.array_equal(around, planner._free_path_to(end, start)) for _ in range(2))
+
+
+def test_a_solver_episode_does_not_depend_on_what_the_env_ran_before():
+    """PhysX keeps contact state across a plain reset: seed 1 after seed 0 in the same env ended 0.8 mm off seed 1 in
+    a new env (and SlideCabinetOpenAndPlaceCups' seed 21 failed after seeds 0-20); ``run_solver`` rebuilds the env."""
+    task = "ManiLong-SlideCabinetOpenAndPlaceCups-v1"
+
+    def final(env) -> np.ndarray:
+        base = env.unwrapped
+        return np.concatenate([base.cup.pose.raw_pose[0].numpy(), base.agent.robot.get_qpos()[0].numpy()])
+
+    used = gym.make(task, obs_mode="none", control_mode="pd_joint_pos")
+    run_solver(used, 0)
+    run_solver(used, 1)
+    new = gym.make(task, obs_mode="none", control_mode="pd_joint_pos")
+    run_solver(new, 1)
+    np.testing.assert_array_equal(final(used), final(new))
+    used.close()
+    new.close()
