@@ -106,8 +106,10 @@ def run_solver(
     and succeeded in a new one."""
     base = env.unwrapped
     start = time.perf_counter()
-    rebuild = dict(reconfigure=True) if base.num_envs == 1 else {}
-    env.reset(seed=seed, options=dict(options or {}, **rebuild))
+    options = options or {}
+    if base.num_envs == 1:  # rebuilt by the unwrapped env, so that a recording wrapper keeps the options as given
+        base.reset(seed=seed, options=dict(options, reconfigure=True))
+    env.reset(seed=seed, options=options)
     if planner is None:
         planner = MotionPlanner.for_env(env)
     else:  # a planner reused across episodes must not check a solver's moves against the previous episode's scene
