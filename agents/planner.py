@@ -39,6 +39,9 @@ REACH_RESTARTS = 200
 on only a small part of the arm's redundancy, which 20 restarts miss (``tests/test_planner.py``: three boxes over
 the table). The first 20 are ``IK_RESTARTS``'s, so a pose those reach gets the same solution; 200 take 0.15 s
 where none is collision-free."""
+CARRIED_CLEARANCE = 0.005
+"""m: a carried object's box is this much smaller on every side than its obstacle box, so that resting where it is
+put (a cup 1 mm above a shelf) is not a collision"""
 OMPL_SEED = 1
 """the seed OMPL's sampler starts from at every RRT-Connect plan (``_seeded_ompl``)"""
 
@@ -70,6 +73,17 @@ class Box:
     half_size: tuple[float, float, float]
     pose: sapien.Pose
     part_of: str = ""
+
+
+@dataclass(frozen=True)
+class _Carried:
+    """A held object's box moving with the TCP (``MotionPlanner._carry``): its pose relative to the TCP (base frame)
+    and the obstacles it is checked against."""
+
+    name: str
+    shape: fcl.CollisionObject
+    in_tcp: np.ndarray
+    against: tuple[tuple[str, fcl.CollisionObject], ...]
 
 
 @dataclass
@@ -138,7 +152,13 @@ class MotionPlanner:
             joint_acc_limits=np.ones(7) * acc_scale,
         )
         self.planner.set_base_pose(np.hstack([base_pose.p, base_pose.q]))
+        self._base = base_pose.to_transformation_matrix()
         self._boxes: dict[str, Box] = {}
+        self._objects: dict[str, fcl.CollisionObject] = {}
+        """the enabled boxes' collision objects, by name"""
+        self._carried: tuple[_Carried, ...] = ()
+        self._qpos = np.zeros(0)
+        """the full joint vector (fingers included) of the plan in progress: an arm configuration's TCP pose"""
 
     @staticmethod
     def arguments(env) -> dict:
@@ -177,9 +197,63 @@ class MotionPlanner:
             if enabled:
                 box = self._boxes[name]
                 size = 2 * np.asarray(box.half_size, dtype=np.float64)
-                self.planner.set_normal_object(name, fcl.CollisionObject(fcl.Box(size), box.pose.p, box.pose.q))
+                self._objects[name] = fcl.CollisionObject(fcl.Box(size), box.pose.p, box.pose.q)
+                self.planner.set_normal_object(name, self._objects[name])
             else:
                 self.planner.remove_normal_object(name)
+                self._objects.pop(name, None)
+
+    def _tcp_world(self, q: np.ndarray) -> np.ndarray:
+        """The world-frame TCP pose (4x4) of the arm configuration ``q`` (7) or full joint vector."""
+        full = self._qpos.copy()
+        full[: len(q)] = q
+        pose = self._ee_pose(full)
+        return self._base @ sapien.Pose(pose[:3], pose[3:]).to_transformation_matrix()
+
+    def _carry(self, objects: tuple[str, ...], qpos: np.ndarray) -> tuple[_Carried, ...]:
+        """The boxes of the held ``objects`` as they sit in the gripper at ``qpos``, each checked against the enabled
+        obstacles but those it touches there already (what it is lifted off or slides along)."""
+        tcp = self._tcp_world(qpos)
+        carried = []
+        for name in self._named(objects):
+            box = self._boxes[name]
+            size = np.maximum(2 * np.asarray(box.half_size, dtype=np.float64) - 2 * CARRIED_CLEARANCE, 1e-3)
+            shape = fcl.CollisionObject(fcl.Box(size), box.pose.p, box.pose.q)
+            request = fcl.CollisionRequest()
+            against = tuple(
+                (other, obj)
+                for other, obj in self._objects.items()
+                if not fcl.collide(shape, obj, request).is_collision()
+            )
+            in_tcp = np.linalg.inv(tcp) @ box.pose.to_transformation_matrix()
+            carried.append(_Carried(name, shape, in_tcp, against))
+        return tuple(carried)
+
+    def _carried_collisions(self, q: np.ndarray) -> list[str]:
+        """The colliding pairs (carried object - obstacle) of the arm configuration ``q`` (7) or full joint vector."""
+        if not self._carried:
+            return []
+        tcp, request, pairs = self._tcp_world(q), fcl.CollisionRequest(), []
+        for held in self._carried:
+            pose = sapien.Pose(tcp @ held.in_tcp)
+            held.shape.set_transformation(np.hstack([pose.p, pose.q]))
+            pairs += [
+                f"{held.name}-{name}"
+                for name, obj in held.against
+                if fcl.collide(held.shape, obj, request).is_collision()
+            ]
+        return pairs
+
+    def _in_collision(self, q: np.ndarray) -> bool:
+        """Whether the arm configuration ``q`` (7) collides with the obstacles or itself, or what it carries does."""
+        world = self.planner.planning_world
+        world.set_qpos_all(q)
+        return bool(world.collide()) or bool(self._carried_collisions(q))
+
+    def _path_clear(self, path: np.ndarray) -> bool:
+        """Whether what the gripper carries stays clear of the obstacles along a path of mplib's (screw, RRT), which
+        checks the arm only."""
+        return not self._carried or not any(self._carried_collisions(q) for q in path)
 
     def _ee_pose(self, full_q: np.ndarray) -> np.ndarray:
         model = self.planner.pinocchio_model
@@ -243,6 +317,7 @@ class MotionPlanner:
                 f"{r.link_name1}-{r.object_name2 if r.collision_type == 'normal_object' else r.link_name2}"
                 for r in self.planner.planning_world.collide_full()
             }
+            | set(self._carried_collisions(q))
         )
 
     def _ik_solutions(
@@ -250,8 +325,7 @@ class MotionPlanner:
     ) -> Iterator[np.ndarray]:
         """The collision-free ``_ik_within_limits``."""
         for q in self._ik_within_limits(goal_base, qpos, restarts):
-            self.planner.planning_world.set_qpos_all(q[self.planner.move_group_joint_indices])
-            if not self.planner.planning_world.collide_full():
+            if not self._in_collision(q[self.planner.move_group_joint_indices]):
                 yield q
 
     def _unreachable_reason(self, goal_base: np.ndarray, qpos: np.ndarray) -> str:
@@ -330,12 +404,9 @@ class MotionPlanner:
         idx = self.planner.move_group_joint_indices
         start = qpos[idx]
         n = max(2, int(np.ceil(np.abs(end - start).max() / step)))
-        world = self.planner.planning_world
         path = [start + (end - start) * i / n for i in range(n + 1)]
-        for q in path[1:]:
-            world.set_qpos_all(q)
-            if world.collide():
-                return None
+        if any(self._in_collision(q) for q in path[1:]):
+            return None
         _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
         return positions
 
@@ -347,7 +418,7 @@ class MotionPlanner:
             res = self.planner.plan_qpos_to_qpos(
                 [end], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
             )
-        ok = res["status"] == "Success" and _jump_free(res["position"], qpos)
+        ok = res["status"] == "Success" and _jump_free(res["position"], qpos) and self._path_clear(res["position"])
         return res["position"] if ok else None
 
     def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
@@ -361,7 +432,6 @@ class MotionPlanner:
         n = max(2, int(np.ceil(dist / 0.01)), int(np.ceil(angle / 0.05)))
         q1 = goal_base[3:] if np.dot(start[3:], goal_base[3:]) >= 0 else -goal_base[3:]
         idx = self.planner.move_group_joint_indices
-        world = self.planner.planning_world
         path, q = [qpos[idx].copy()], qpos.copy()
         for i in range(1, n + 1):
             t = i / n
@@ -380,8 +450,7 @@ class MotionPlanner:
                     return PlanResult(False, reason=f"linear: a joint limit {t:.0%} along the line")
             if np.abs(nxt[idx] - q[idx]).max() > max_joint_step:
                 return PlanResult(False, reason=f"linear: joint jump {t:.0%} along the line (singularity)")
-            world.set_qpos_all(nxt[idx])
-            if world.collide():
+            if self._in_collision(nxt[idx]):
                 return PlanResult(False, reason=f"linear: collision {t:.0%} along the line")
             q = nxt
             path.append(q[idx].copy())
@@ -397,15 +466,13 @@ class MotionPlanner:
         pose = self._ee_pose(qpos)
         n = max(2, int(np.ceil(np.abs(end[idx] - qpos[idx]).max() / step)))
         path, q = [qpos[idx].copy()], qpos.copy()
-        world = self.planner.planning_world
         for i in range(1, n + 1):
             seed = q.copy()
             seed[idx] = qpos[idx] + (end[idx] - qpos[idx]) * i / n
             nxt = self._ik_near(pose, seed)
             if nxt is None or not self._within_limits(nxt) or np.abs(nxt[idx] - q[idx]).max() > 2 * step:
                 return None
-            world.set_qpos_all(nxt[idx])
-            if world.collide():
+            if self._in_collision(nxt[idx]):
                 return None
             q = nxt
             path.append(q[idx].copy())
@@ -445,6 +512,7 @@ class MotionPlanner:
         linear: bool = False,
         ignore: tuple[str, ...] = (),
         self_motion: bool = False,
+        carried: tuple[str, ...] = (),
     ) -> PlanResult:
         """Plans from the full joint vector ``qpos`` (arm + fingers) to the world-frame TCP ``target``.
 
@@ -456,13 +524,18 @@ class MotionPlanner:
         ``self_motion``: where a linear move's line and screw fail, the line from another arm configuration at the
         start pose, reached first by moving the elbow round with the TCP held (``_line_after_self_motion``;
         checked against the obstacles but ``ignore`` even without ``collision``).
+        ``carried``: held objects, left out as obstacles but moved with the TCP as they sit in the gripper at
+        ``qpos`` and checked against the other obstacles along every collision-checked path (``_carry``; mplib's
+        attached objects are checked against point clouds only).
         """
         pose = as_pose(target)
         goal = np.hstack([pose.p, pose.q])
         qpos = np.asarray(qpos, dtype=np.float64).copy()
-        disabled = list(self._boxes) if not collision else self._named(ignore)
+        disabled = list(self._boxes) if not collision else self._named(ignore + carried)
         self._set_enabled(disabled, False)
+        self._qpos = qpos
         try:
+            self._carried = self._carry(carried, qpos) if collision else ()
             # IK first: it is bounded (a fixed number of restarts), while mplib's screw loop can wander for
             # tens of thousands of steps toward an unreachable goal and still report success
             goal_base = self.planner.transform_goal_to_wrt_base(goal)
@@ -473,12 +546,12 @@ class MotionPlanner:
                 return line
             res = self.planner.plan_screw(goal, qpos.copy(), time_step=self.control_dt)
             path = self._finish_on_target(res["position"], qpos, goal_base) if res["status"] == "Success" else None
-            if path is not None and _jump_free(path, qpos):
+            if path is not None and _jump_free(path, qpos) and self._path_clear(path):
                 return PlanResult(True, path, "", "screw")
-            screw_reason = res["status"] if res["status"] != "Success" else "ended off target or jumped"
+            screw_reason = res["status"] if res["status"] != "Success" else "ended off target, jumped or collided"
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
                 if self_motion:
-                    check = [n for n in disabled if n not in self._named(ignore)]
+                    check = [n for n in disabled if n not in self._named(ignore + carried)]
                     after = self._line_after_self_motion(qpos, goal_base, check)
                     if after.success:
                         return after
@@ -498,11 +571,12 @@ class MotionPlanner:
                 res = self.planner.plan_qpos_to_pose(
                     goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
                 )
-            if res["status"] == "Success" and _jump_free(res["position"], qpos):
+            if res["status"] == "Success" and _jump_free(res["position"], qpos) and self._path_clear(res["position"]):
                 return PlanResult(True, self._unwound(res["position"], qpos), "", "rrt_connect")
-            rrt_reason = res["status"] if res["status"] != "Success" else "joint jump in the path"
+            rrt_reason = res["status"] if res["status"] != "Success" else "joint jump or collision in the path"
             return PlanResult(False, reason=f"screw: {screw_reason}; rrt_connect: {rrt_reason}")
         except RuntimeError as err:  # mplib raises on degenerate goals; a failed plan is a result
             return PlanResult(False, reason=f"planner error: {err}")
         finally:
+            self._carried = ()
             self._set_enabled(disabled, True)

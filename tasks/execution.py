@@ -34,7 +34,8 @@ GRIPPER_STEPS = 12
 class Motion:
     """One TCP motion: equivalent ``goals`` (e.g. a symmetric grasp and its half turn), planned around the
     obstacles or not (``collision``), as a straight TCP line or not (``linear``), ``ignore``: the obstacles left
-    out (what the gripper holds)."""
+    out (what the gripper is about to grasp), ``carried``: those it holds, moved with the TCP and checked against the
+    rest (``MotionPlanner.plan``)."""
 
     goals: tuple[sapien.Pose, ...]
     collision: bool = True
@@ -44,6 +45,7 @@ class Motion:
     """goals tried in this order where none of ``goals`` can be reached (a held cup turned about its axis)"""
     self_motion: bool = False
     """a linear motion whose line fails may start from another arm configuration (``MotionPlanner.plan``)"""
+    carried: tuple[str, ...] = ()
 
 
 def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_q: np.ndarray) -> PlanResult:
@@ -53,7 +55,7 @@ def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_
     reasons = []
     for goal in sorted(motion.goals, key=lambda g: -abs(float(np.dot(g.q, tcp_q)))) + list(motion.fallbacks):
         result = planner.plan(
-            qpos, goal, motion.collision, motion.linear, motion.ignore, self_motion=motion.self_motion
+            qpos, goal, motion.collision, motion.linear, motion.ignore, motion.self_motion, motion.carried
         )
         if result.success:
             return result
