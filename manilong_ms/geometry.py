@@ -215,11 +215,33 @@ def transform_points(T: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
     return xyz @ T[..., :3, :3].transpose(-1, -2) + T[..., None, :3, 3]
 
 
+def axis_turn(angle: float, axis: str = "z") -> np.ndarray:
+    """(4, 4): the turn by ``angle`` about a frame's own ``axis`` ("x", "y" or "z") through its origin."""
+    i = "xyz".index(axis)
+    j, k = (i + 1) % 3, (i + 2) % 3
+    c, s = np.cos(angle), np.sin(angle)
+    T = np.eye(4)
+    T[j, j], T[j, k], T[k, j], T[k, k] = c, -s, s, c
+    return T
+
+
+def turn_angle(rotation: np.ndarray, axis: str = "z") -> float:
+    """The angle of the turn about ``axis`` nearest the (3, 3) or (4, 4) ``rotation`` (``axis_turn``'s inverse)."""
+    i = "xyz".index(axis)
+    j, k = (i + 1) % 3, (i + 2) % 3
+    return float(np.arctan2(rotation[k, j] - rotation[j, k], rotation[j, j] + rotation[k, k]))
+
+
+def pose_gap(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Metres and degrees between two (4, 4) poses."""
+    cos = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])), float(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+
+
 def poses_near(a: np.ndarray, b: np.ndarray, distance: float = 0.003, degrees: float = 2.0) -> bool:
     """Whether two (4, 4) poses are within ``distance`` metres and ``degrees`` of rotation of each other."""
-    cos = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2
-    angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])) < distance and angle < degrees
+    metres, angle = pose_gap(a, b)
+    return metres < distance and angle < degrees
 
 
 def mutual_nearest(a: torch.Tensor, b: torch.Tensor, radius: float) -> torch.Tensor:

@@ -122,16 +122,26 @@ class ManiLongEnv(BaseEnv):
     paper: ClassVar[dict[str, float]] = {}
     """set by ``register_task`` from the paper's table"""
     rlbench: ClassVar[str] = ""
-    symmetries: ClassVar[dict[str, int]] = {}
-    """the turns about the vertical that leave an object looking the same: object (segment) name or fnmatch pattern
-    -> order (4: a square block, every quarter turn; 0: a cylinder, any turn); objects not listed have none.
-    ``manilong diagnose`` counts a pose that differs from the oracle's by such a turn of its region's object as
-    the same pose."""
+    symmetries: ClassVar[dict[str, int | tuple[int, str]]] = {}
+    """the turns about an object's own axis that leave it looking the same: object (segment) name or fnmatch pattern
+    -> order about its z axis (4: a square block, every quarter turn; 0: a cylinder standing on its base, any turn),
+    or (order, axis) about its "x", "y" or "z" axis (a plate, a disc about its local x); objects not listed have
+    none. The oracle offers a symmetric object's grasp and placement turned by them where the demo's cannot be
+    reached; ``manilong diagnose`` counts a pose that differs from the oracle's by a turn about the vertical of its
+    region's object as the same pose."""
+
+    @classmethod
+    def symmetry(cls, name: str) -> tuple[int, str] | None:
+        """``name``'s symmetry: (order, axis), None when it has none."""
+        value = next((v for pattern, v in cls.symmetries.items() if fnmatch.fnmatchcase(name, pattern)), None)
+        return value if value is None or isinstance(value, tuple) else (value, "z")
 
     @classmethod
     def symmetry_of(cls, name: str) -> int | None:
-        """The order of ``name``'s symmetry about the vertical (0: any turn), None when it has none."""
-        return next((order for pattern, order in cls.symmetries.items() if fnmatch.fnmatchcase(name, pattern)), None)
+        """The order of ``name``'s symmetry about its z axis, the vertical of an object standing upright (0: any
+        turn), None when it has none about that axis."""
+        symmetry = cls.symmetry(name)
+        return symmetry[0] if symmetry is not None and symmetry[1] == "z" else None
 
     hidden_at_reset: ClassVar[tuple[str, ...]] = ()
     """objects (segment names) the camera rig cannot see at reset: inside a closed appliance (the oven's rack and

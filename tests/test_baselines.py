@@ -12,7 +12,7 @@ from manilong_ms.decompose import keyframes
 from manilong_ms.demos import DemoError, load_demo
 from manilong_ms.eval.protocol import Protocol
 from manilong_ms.eval.rollout import run_episode
-from manilong_ms.geometry import pose_matrix, yaw_shift
+from manilong_ms.geometry import axis_turn, pose_matrix, yaw_shift
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import policy_factory
 from manilong_ms.policy.imop import ImopPolicy, keyframe_decisions
@@ -133,13 +133,17 @@ def test_a_symmetric_objects_spin_is_no_part_of_the_oracles_ground_truth():
         return pose
 
     demo = spun(0.3, [0.1, 0.2, 0.0])
-    cup = symmetric_equivalent(spun(1.3, [0.3, -0.1, 0.0]), demo, 0)
+    cup = symmetric_equivalent(spun(1.3, [0.3, -0.1, 0.0]), demo, (0, "z"))
     np.testing.assert_allclose(cup[:3, :3], demo[:3, :3], atol=1e-9)
     np.testing.assert_allclose(cup[:3, 3], [0.3, -0.1, 0.0])
-    cube = symmetric_equivalent(spun(0.3 + np.radians(100), [0.0, 0.0, 0.0]), demo, 4)
+    cube = symmetric_equivalent(spun(0.3 + np.radians(100), [0.0, 0.0, 0.0]), demo, (4, "z"))
     np.testing.assert_allclose(cube, spun(0.3 + np.radians(10), [0.0, 0.0, 0.0]), atol=1e-9)
     plain = spun(1.3, [0.3, -0.1, 0.0])
     assert symmetric_equivalent(plain, demo, None) is plain
+    upright = np.array([[0.0, 0.0, 1.0, 0.2], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.1], [0.0, 0.0, 0.0, 1.0]])
+    plate = symmetric_equivalent(upright @ axis_turn(0.8, "x"), upright, (0, "x"))  # a disc about its face normal
+    np.testing.assert_allclose(plate, upright, atol=1e-9)
+    assert not np.allclose(symmetric_equivalent(upright @ axis_turn(0.8, "x"), upright, (0, "z")), upright)
 
 
 def _quat(R: np.ndarray) -> tuple[float, float, float, float]:

@@ -9,16 +9,17 @@ import torch
 from tensordict import TensorDict
 
 from manilong_ms.demos import load_demo
-from manilong_ms.geometry import HALF_TURN, pose_matrix, yaw_about
+from manilong_ms.geometry import HALF_TURN, axis_turn, pose_matrix, yaw_about
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation
 from manilong_ms.policy.base import (
     SYMMETRY_TURNS,
-    HalfTurn,
+    Action,
+    HandTurn,
     carried_by,
     demo_table,
     relative_pose,
-    turned_about_held,
+    turned_about_object,
 )
 from manilong_ms.policy.oracle import OraclePolicy
 
@@ -53,27 +54,63 @@ def test_a_relative_move_from_a_half_turned_hand_goes_the_demos_way():
     swing[:3, 3] = [0.02, -0.03, -0.04]  # down and across the hand: not along its approach axis
     action = demo_tcp @ swing
     live_tcp = demo_tcp @ HALF_TURN
-    np.testing.assert_allclose(relative_pose("gripper", live_tcp, demo_tcp, action, turned=True), action @ HALF_TURN)
+    np.testing.assert_allclose(relative_pose("gripper", live_tcp, demo_tcp, action, HALF_TURN), action @ HALF_TURN)
     mirrored = relative_pose("gripper", live_tcp, demo_tcp, action)
     assert np.linalg.norm(mirrored[:3, 3] - action[:3, 3]) > 0.05
-    np.testing.assert_allclose(relative_pose("gripper", demo_tcp, demo_tcp, action, turned=False), action)
+    np.testing.assert_allclose(relative_pose("gripper", demo_tcp, demo_tcp, action, np.eye(4)), action)
+
+
+def _turned(hand: HandTurn) -> bool:
+    return bool(np.allclose(hand.offset, HALF_TURN, atol=1e-9))
 
 
 def test_the_half_turn_is_read_from_where_each_executed_pose_was_reached():
     asked = yaw_about(0.5, np.zeros(3), np.zeros(3))
-    half_turn = HalfTurn()
-    half_turn.observe(asked @ HALF_TURN)  # nothing executed yet: nothing to compare with
-    assert not half_turn.turned
-    half_turn.executed(asked)
-    half_turn.observe(asked @ HALF_TURN)
-    assert half_turn.turned
-    np.testing.assert_allclose(half_turn.live(asked), asked @ HALF_TURN)
-    half_turn.executed(asked @ HALF_TURN)  # a pose asked in the live hand's form and reached so: still turned
-    half_turn.observe(asked @ HALF_TURN)
-    assert half_turn.turned
-    half_turn.executed(asked @ HALF_TURN)
-    half_turn.observe(asked)  # reached as the other form: back to the demo's
-    assert not half_turn.turned
+    hand = HandTurn()
+
+    def executed(pose: np.ndarray) -> None:
+        hand.executed(Action(pose=pose, gripper_open=True, collision=True))
+
+    hand.observe(asked @ HALF_TURN)  # nothing executed yet: nothing to compare with
+    np.testing.assert_allclose(hand.offset, np.eye(4))
+    executed(asked)
+    hand.observe(asked @ HALF_TURN)
+    assert _turned(hand)
+    np.testing.assert_allclose(hand.live(asked), asked @ HALF_TURN)
+    executed(asked @ HALF_TURN)  # a pose asked in the live hand's form and reached so: still turned
+    hand.observe(asked @ HALF_TURN)
+    assert _turned(hand)
+    executed(asked @ HALF_TURN)
+    hand.observe(asked)  # reached as the other form: back to the demo's
+    np.testing.assert_allclose(hand.offset, np.eye(4), atol=1e-9)
+
+
+def test_a_plate_gripped_further_round_its_rim_is_still_lifted_straight_up():
+    """The demo grips a standing plate's top rim and lifts it 7 cm straight up. The live plate stands where no hand
+    reaches its top, so the hand reaches an equivalent gripping it 30 degrees further round (about the plate's face
+    normal, its x axis); the tracker reads that turn from the reached TCP, and the lift made from it goes straight up
+    with the hand keeping its grip, where the lift made in the turned hand's own frame would go 30 degrees askew."""
+    plate = np.array([[0.0, 0.0, 1.0, 0.3], [1.0, 0.0, 0.0, 0.1], [0.0, 1.0, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0]])
+    in_tcp = np.eye(4)
+    in_tcp[:3, 3] = [0.0, 0.0, 0.06]  # the plate's centre 6 cm along the approach axis: the TCP is on its rim
+    in_tcp[:3, :3] = plate[:3, :3]
+    grip = plate @ np.linalg.inv(in_tcp)
+    goals = turned_about_object(grip, in_tcp, (0, "x"))
+    reached = goals[SYMMETRY_TURNS.index(np.radians(30))]
+    np.testing.assert_allclose(reached @ in_tcp[:, 3], plate[:, 3], atol=1e-9)  # the plate stays where it is
+    hand = HandTurn()
+    hand.executed(Action(pose=grip, gripper_open=True, collision=True, equivalents=goals))
+    hand.observe(reached)
+    np.testing.assert_allclose(grip @ hand.offset, reached, atol=1e-9)
+    lift = grip.copy()
+    lift[2, 3] += 0.07
+    lifted = relative_pose("gripper", reached, grip, lift, hand.offset)
+    np.testing.assert_allclose(lifted[:3, 3] - reached[:3, 3], [0.0, 0.0, 0.07], atol=1e-9)
+    np.testing.assert_allclose(lifted[:3, :3], reached[:3, :3], atol=1e-9)
+    askew = relative_pose("gripper", reached, grip, lift)
+    assert abs(askew[2, 3] - reached[2, 3] - 0.07) > 0.005
+    hand.reset()
+    np.testing.assert_allclose(hand.live(grip), grip)
 
 
 def test_a_held_cups_equivalent_goals_turn_it_about_its_own_axis_where_it_is():
@@ -84,7 +121,7 @@ def test_a_held_cups_equivalent_goals_turn_it_about_its_own_axis_where_it_is():
     grasp = np.linalg.inv(level) @ yaw_about(1.1, np.zeros(3), np.array([0.0, 0.0, -0.05]))  # the cup, upright
     grasp[:3, 3] = [0.01, -0.004, 0.036]  # its base's centre a little off the TCP's axis
     cup = pose @ grasp
-    goals = turned_about_held(pose, grasp, 0)
+    goals = turned_about_object(pose, grasp, (0, "z"))
     assert len(goals) == len(SYMMETRY_TURNS)
     for goal, turn in zip(goals, SYMMETRY_TURNS, strict=True):
         moved = goal @ grasp
@@ -93,9 +130,11 @@ def test_a_held_cups_equivalent_goals_turn_it_about_its_own_axis_where_it_is():
         relative = cup[:3, :3].T @ moved[:3, :3]
         assert np.arctan2(relative[1, 0], relative[0, 0]) == pytest.approx(turn)
         assert np.linalg.norm(goal[:3, 3] - pose[:3, 3]) > 1e-3, "the hand goes round the cup"
-    quarter = turned_about_held(pose, grasp, 4)  # a block: its quarter turns only
+    quarter = turned_about_object(pose, grasp, (4, "z"))  # a block: its quarter turns only
     np.testing.assert_allclose(np.stack(quarter), np.stack(goals[-2:]), atol=1e-12)
-    assert turned_about_held(pose, grasp, None) == () and turned_about_held(pose, grasp, 2) == ()
+    assert turned_about_object(pose, grasp, None) == () and turned_about_object(pose, grasp, (2, "z")) == ()
+    about_x = turned_about_object(pose, grasp, (0, "x"))[0]  # a disc turned about its face normal
+    np.testing.assert_allclose(about_x @ grasp, cup @ axis_turn(SYMMETRY_TURNS[0], "x"), atol=1e-9)
 
 
 @pytest.fixture(scope="module")

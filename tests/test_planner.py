@@ -2,9 +2,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import sapien
+from mplib.pymp.collision_detection import fcl
 
 import manilong_ms.tasks  # noqa: F401
-from manilong_ms.agents.planner import GOAL_MARGIN, IK_RESTARTS, Box, MotionPlanner
+from manilong_ms.agents.planner import CARRIED_CLEARANCE, GOAL_MARGIN, IK_RESTARTS, Box, MotionPlanner
+from manilong_ms.eval.rollout import action_motion
+from manilong_ms.policy.base import Action
 from manilong_ms.tasks.execution import Motion, plan_to_goals
 from manilong_ms.tasks.sampling import top_down_quat
 from manilong_ms.tasks.solver import SolverExecutor, SolverFailed, run_solver
@@ -137,6 +140,61 @@ def test_a_straight_line_blocked_in_one_arm_configuration_is_made_from_another(p
         assert np.linalg.norm(offset - np.dot(offset, axis) * axis) < 0.005, "the TCP stays on the line"
     np.testing.assert_allclose(planner._ee_pose(full)[:3], goal_base[:3], atol=3e-3)
     assert np.abs(result.path[len(result.path) // 2] - q[:7]).max() > 0.3, "the arm moved round"
+
+
+def _tcp_world(env, planner, q: np.ndarray) -> sapien.Pose:
+    robot = env.unwrapped.agent.robot.pose
+    tcp = planner._ee_pose(q)
+    return sapien.Pose(robot.p[0].numpy(), robot.q[0].numpy()) * sapien.Pose(tcp[:3], tcp[3:])
+
+
+def test_a_held_object_is_carried_with_the_hand_and_kept_clear_of_the_scene(planner, env):
+    """A cup held 10 cm down from the TCP and a wall whose top is below the hand but above the cup's base: the arm
+    alone passes over the wall on a straight line, the carried cup does not, and a free move lifts it over."""
+    q = _qpos(env).astype(np.float64)
+    start = _tcp_world(env, planner, q)
+    cup_half = np.array([0.03, 0.03, 0.05])
+    cup = Box("cup", tuple(cup_half), sapien.Pose(start.p - [0.0, 0.0, 0.05]))
+    wall = Box("wall", (0.15, 0.01, 0.11), sapien.Pose([start.p[0], start.p[1] + 0.125, 0.11]))
+    planner.set_obstacles([cup, wall])
+    goal = sapien.Pose(start.p + [0.0, 0.25, 0.0], start.q)
+    assert planner.plan(q, goal, linear=True, ignore=("cup",)).success, "the arm alone clears the wall"
+    blocked = planner.plan(q, goal, linear=True, carried=("cup",))
+    assert not blocked.success and "collision" in blocked.reason
+    free = planner.plan(q, goal, carried=("cup",))
+    assert free.success
+    in_tcp = start.inv() * cup.pose
+    shape = fcl.CollisionObject(fcl.Box(2 * cup_half - 2 * CARRIED_CLEARANCE), np.zeros(3), np.array([1.0, 0, 0, 0]))
+    obstacle = fcl.CollisionObject(fcl.Box(2 * np.array(wall.half_size)), wall.pose.p, wall.pose.q)
+    full = q.copy()
+    for row in free.path:
+        full[:7] = row
+        held = _tcp_world(env, planner, full) * in_tcp
+        shape.set_transformation(np.hstack([held.p, held.q]))
+        assert not fcl.collide(shape, obstacle, fcl.CollisionRequest()).is_collision(), "the cup went through the wall"
+    unreachable = planner.plan(q, sapien.Pose([start.p[0], start.p[1] + 0.125, 0.3], start.q), carried=("cup",))
+    assert not unreachable.success and "cup-wall" in unreachable.reason, "the cup in the wall at the goal"
+
+
+def test_what_a_carried_object_touches_at_the_start_does_not_block_it(planner, env):
+    """A cup standing on a block (its carried box 5 mm into it) is lifted off it: that contact is not a collision."""
+    q = _qpos(env).astype(np.float64)
+    start = _tcp_world(env, planner, q)
+    cup_half = np.array([0.03, 0.03, 0.05])
+    cup = Box("cup", tuple(cup_half), sapien.Pose(start.p - [0.0, 0.0, 0.05]))
+    block = Box("block", (0.1, 0.1, 0.02), sapien.Pose(start.p - [0.0, 0.0, 0.11]))
+    shrunk = fcl.CollisionObject(fcl.Box(2 * cup_half - 2 * CARRIED_CLEARANCE), cup.pose.p, cup.pose.q)
+    under = fcl.CollisionObject(fcl.Box(2 * np.array(block.half_size)), block.pose.p, block.pose.q)
+    assert fcl.collide(shrunk, under, fcl.CollisionRequest()).is_collision(), "the carried cup starts in the block"
+    planner.set_obstacles([cup, block])
+    up = sapien.Pose(start.p + [0.0, 0.0, 0.05], start.q)
+    assert planner.plan(q, up, linear=True, carried=("cup",)).success
+
+
+def test_a_rollout_carries_what_the_gripper_holds():
+    action = Action(pose=np.eye(4), gripper_open=False, collision=True, demo_step=0)
+    motion = action_motion(action, gripper_open=False, held=("cup",))
+    assert motion.carried == ("cup",) and motion.ignore == ()
 
 
 def test_executor_raises_solver_failed_with_label(env, planner):

@@ -64,9 +64,11 @@ def test_every_variation_is_reachable_and_honoured(env):
 def test_every_declared_symmetry_names_objects_of_the_scene(env):
     u = env.unwrapped
     names = [name for name, _ in u.segmentation_names().values()]
-    for pattern, order in u.symmetries.items():
+    for pattern in u.symmetries:
+        order, axis = u.symmetry(pattern)
         assert order >= 0 and order != 1, f"{pattern}: order {order} (0 for any turn, else at least 2)"
-        assert any(u.symmetry_of(name) == order for name in names), f"{pattern} names no object of the scene"
+        assert axis in ("x", "y", "z"), f"{pattern}: axis {axis!r} (x, y or z)"
+        assert any(u.symmetry(name) == (order, axis) for name in names), f"{pattern} names no object of the scene"
 
 
 def test_holding_still_never_succeeds_and_nothing_drifts(env):

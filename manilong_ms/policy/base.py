@@ -21,7 +21,7 @@ from tensordict import TensorDict
 from manilong_ms.decompose import Phase
 from manilong_ms.demos import Demo
 from manilong_ms.frames import demo_frames
-from manilong_ms.geometry import HALF_TURN, poses_near, yaw_about
+from manilong_ms.geometry import HALF_TURN, axis_turn, pose_gap, poses_near
 from manilong_ms.observation import Observation, Segmentation
 
 
@@ -35,29 +35,33 @@ class Action:
     demo_step: int | None = None
     """the demo decision frame the action was derived from (diagnostics)"""
     equivalents: tuple[np.ndarray, ...] = ()
-    """TCP poses (4, 4) that put the held object where ``pose`` does, turned about its axis of symmetry
-    (``turned_about_held``), tried in order where ``pose`` cannot be reached"""
+    """TCP poses (4, 4) that put the held object where ``pose`` does, or grip the object about to be grasped as
+    ``pose`` does, turned about its axis of symmetry (``turned_about_object``), tried in order where ``pose`` cannot
+    be reached"""
 
 
 SYMMETRY_TURNS = tuple(np.radians([15, -15, 30, -30, 45, -45, 60, -60, 75, -75, 90, -90]))
-"""the turns of a held object symmetric about its axis (a cup, a bottle) that ``turned_about_held`` offers, least
-first; within 90 degrees, so that ``HalfTurn`` never takes the turned hand for a half-turned one (a tray's half
+"""the turns of an object symmetric about its axis (a cup, a bottle, a plate) that ``turned_about_object`` offers,
+least first; within 90 degrees, so that ``HandTurn`` never takes a turned hand for a half-turned one (a tray's half
 turn is not offered)"""
 
 
-def turned_about_held(pose: np.ndarray, grasp: np.ndarray, order: int | None) -> tuple[np.ndarray, ...]:
-    """The TCP goals equivalent to ``pose`` (4x4) for an object held as ``grasp`` (its pose in the TCP's frame)
-    that looks the same turned about its own z axis (``order`` 0: by any angle, n: by multiples of 2 pi / n, None:
-    not symmetric): ``pose`` with the object turned about that axis by each of ``SYMMETRY_TURNS`` that is such a
-    turn (a block's quarter turns, none of a tray's half turns). A demo's place pose of a cup may be out of reach,
-    or in a wall, in the live layout while the cup turned is not."""
-    if order is None:
+def turned_about_object(
+    pose: np.ndarray, in_tcp: np.ndarray, symmetry: tuple[int, str] | None
+) -> tuple[np.ndarray, ...]:
+    """The TCP goals equivalent to ``pose`` (4x4) for an object at ``in_tcp`` (its pose in the frame of the TCP at
+    ``pose``: held, or about to be gripped) that looks the same turned about its own axis (``symmetry``: (order,
+    axis), order 0: by any angle, n: by multiples of 2 pi / n; None: not symmetric): ``pose`` with the object turned
+    about that axis by each of ``SYMMETRY_TURNS`` that is such a turn (a block's quarter turns, none of a tray's
+    half turns). A demo's place pose of a cup may be out of reach, or in a wall, in the live layout while the cup
+    turned is not; a plate in an outer slot of the basket is gripped further round its rim, clear of the wall."""
+    if symmetry is None:
         return ()
+    order, axis = symmetry
     turns = [
         t for t in SYMMETRY_TURNS if order == 0 or abs(t * order / (2 * np.pi) - round(t * order / (2 * np.pi))) < 1e-6
     ]
-    origin = np.zeros(3)
-    return tuple(pose @ grasp @ yaw_about(turn, origin, origin) @ np.linalg.inv(grasp) for turn in turns)
+    return tuple(pose @ in_tcp @ axis_turn(turn, axis) @ np.linalg.inv(in_tcp) for turn in turns)
 
 
 Estimator = Literal["learned", "registration", "hybrid"]
@@ -175,46 +179,60 @@ def interaction_pose(table: TensorDict, carry: list[Carry], k: int) -> np.ndarra
 
 
 def relative_pose(
-    carry: Carry, live_tcp: np.ndarray, demo_tcp: np.ndarray, action: np.ndarray, turned: bool = False
+    carry: Carry, live_tcp: np.ndarray, demo_tcp: np.ndarray, action: np.ndarray, offset: np.ndarray | None = None
 ) -> np.ndarray:
     """The live pose of a ``hold`` or ``gripper`` frame's action: the live TCP, or the demo's motion from its TCP
-    (``demo_tcp``) to ``action`` made from the live TCP: ``live_tcp demo_tcp^-1 action``; from a live gripper
-    ``turned`` half a turn against the demo's (``HalfTurn``), the motion is made in the live frame turned back
-    (``live_tcp H demo_tcp^-1 action H``), or a door swung by its handle would go the mirrored way."""
+    (``demo_tcp``) to ``action`` made from the live TCP: ``live_tcp demo_tcp^-1 action``; from a live hand that
+    stands at ``offset`` from the demo's form (``HandTurn``: half a turn about the approach axis, or turned about a
+    gripped object's axis), the motion is made in the demo's form and the offset kept
+    (``live_tcp O^-1 demo_tcp^-1 action O``), or a door swung by a half-turned hand would go the mirrored way, and a
+    plate gripped further round its rim would be lifted askew."""
     if carry == "hold":
         return live_tcp
     if carry == "gripper":
         motion = np.linalg.inv(demo_tcp) @ action
-        return live_tcp @ (HALF_TURN @ motion @ HALF_TURN if turned else motion)
+        return live_tcp @ (motion if offset is None else np.linalg.inv(offset) @ motion @ offset)
     raise ValueError(f"a {carry!r} frame's action is carried by its region, not by the gripper")
 
 
-HALF_TURN_DOT = -0.5
-"""``HalfTurn`` takes a reached TCP whose x axis is more than 120 degrees from the asked one's for the other form"""
+HAND_TURN_METRES_PER_DEGREE = 0.002
+"""``HandTurn`` takes the goal nearest the reached TCP in metres plus this per degree of rotation"""
 
 
-class HalfTurn:
-    """Whether the live gripper stands half a turn about its approach axis from the demo's. The rollout offers an
-    open gripper's goal and its half turn (``rollout.action_motion``) and the planner reaches the one nearer the
-    hand's orientation, so the live hand can grip a handle turned against the demo's. A policy calls ``observe``
-    with the live TCP before it acts and ``executed`` with the pose of the action carried out; ``live`` puts a pose
-    of the demo's form into the live hand's."""
+class HandTurn:
+    """How the live hand stands against the demo's: the live TCP is the demo-form TCP times ``offset`` (4x4, in the
+    TCP's frame). The rollout offers an open gripper's goal and its half turn about the approach axis, nearer the
+    hand's orientation first (the live hand can grip a handle turned against the demo's), then the action's
+    ``equivalents`` (``rollout.action_motion``); the offset follows the one the planner reached: half a turn, or a
+    turn about a symmetric object's axis (a plate gripped further round its rim). A policy calls ``observe`` with
+    the live TCP before it acts and ``executed`` with the action carried out; ``live`` puts a pose of the demo's
+    form into the live hand's, and ``relative_pose`` makes a demo's gripper-relative motion in the demo's form
+    (``offset``). ``reset`` forgets the offset where a new grasp is planned from the demo's form."""
 
     def __init__(self) -> None:
-        self.turned = False
-        self._asked: np.ndarray | None = None
+        self.offset = np.eye(4)
+        self._asked: Action | None = None
 
     def observe(self, live_tcp: np.ndarray) -> None:
-        # the other form is half a turn round; a goal's equivalent for a held cup is at most a quarter turn round
-        if self._asked is not None and float(np.dot(self._asked[:3, 0], live_tcp[:3, 0])) < HALF_TURN_DOT:
-            self.turned = not self.turned
+        if self._asked is not None:
+            pose = self._asked.pose
+            reached = [np.eye(4), HALF_TURN] + [np.linalg.inv(pose) @ e for e in self._asked.equivalents]
+
+            def gap(offset: np.ndarray) -> float:
+                metres, degrees = pose_gap(pose @ offset, live_tcp)
+                return metres + HAND_TURN_METRES_PER_DEGREE * degrees
+
+            self.offset = self.offset @ min(reached, key=gap)
         self._asked = None
 
-    def executed(self, pose: np.ndarray) -> None:
-        self._asked = pose
+    def executed(self, action: Action) -> None:
+        self._asked = action
 
     def live(self, pose: np.ndarray) -> np.ndarray:
-        return pose @ HALF_TURN if self.turned else pose
+        return pose @ self.offset
+
+    def reset(self) -> None:
+        self.offset = np.eye(4)
 
 
 def observation_row(obs: Observation, gripper_open: bool, points: int) -> TensorDict:

@@ -53,7 +53,7 @@ from manilong_ms.policy.base import (
     REGION_SOURCES,
     Action,
     Estimator,
-    HalfTurn,
+    HandTurn,
     Policy,
     PolicyOptions,
     RegionSource,
@@ -182,7 +182,7 @@ class ManiLongShotPolicy(Policy):
                 self.route_steps = self.router_net.demo_steps(clouds, demo_state)
         self.decision, self.gripper_open, self.last_collision, self.last_step = 0, True, True, -1
         self.last_registration: RegionRegistration | None = None
-        self.half_turn = HalfTurn()
+        self.hand_turn = HandTurn()
         self.runner_up: int | None = None
         """the second most probable frame of the last routing (None: ruled out)"""
 
@@ -260,7 +260,7 @@ class ManiLongShotPolicy(Policy):
     def act(self, obs: Observation, segmentation: Segmentation | None = None) -> Action | None:
         if not isinstance(obs, Observation):
             raise TypeError(f"{self.name} acts on an Observation, got {type(obs).__name__}")
-        self.half_turn.observe(obs.tcp_pose)
+        self.hand_turn.observe(obs.tcp_pose)
         with self._timed("routing"):
             k = self.route(obs)
         if k is None:
@@ -279,7 +279,7 @@ class ManiLongShotPolicy(Policy):
             target = self.region_pose(k, obs, action_k)
         else:
             demo_tcp = self.demo["tcp"][k].double().numpy()
-            target = relative_pose(self.carry[k], obs.tcp_pose, demo_tcp, action_k, self.half_turn.turned)
+            target = relative_pose(self.carry[k], obs.tcp_pose, demo_tcp, action_k, self.hand_turn.offset)
         return Action(
             pose=target,
             gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
@@ -312,10 +312,10 @@ class ManiLongShotPolicy(Policy):
         if self.estimator != "learned":
             with self._timed("registration"):
                 target = self.register(k, obs, learned).transform @ action_k
-        target = self.half_turn.live(target)
+        target = self.hand_turn.live(target)
         if self.positioning and not self.gripper_open and self.demo["gripper_open"][k] < 0.5:
             with self._timed("registration"):  # the demo's hand turned as the live one is: the offset is a slip
-                demo_tcp = self.half_turn.live(self.demo["tcp"][k].double().numpy())
+                demo_tcp = self.hand_turn.live(self.demo["tcp"][k].double().numpy())
                 offset = grasp_offset(
                     self.demo["xyz"][k].double().numpy(), demo_tcp, obs.xyz, obs.tcp_pose, self.registration
                 )
@@ -351,6 +351,6 @@ class ManiLongShotPolicy(Policy):
         """Takes ``action`` as what was executed at this decision: its gripper command and collision flag are the
         next decision's input features (an oracle-driven diagnosis executes other actions than this policy's)."""
         self.gripper_open, self.last_collision = action.gripper_open, action.collision
-        self.half_turn.executed(action.pose)
+        self.hand_turn.executed(action)
         if action.demo_step is not None:
             self.last_step = action.demo_step

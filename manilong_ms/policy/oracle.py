@@ -28,19 +28,26 @@ import numpy as np
 import torch
 
 from manilong_ms.demos import Demo, DemoError
-from manilong_ms.geometry import mutual_nearest, pose_array_matrix, pose_from_correspondence, transform_points
+from manilong_ms.geometry import (
+    axis_turn,
+    mutual_nearest,
+    pose_array_matrix,
+    pose_from_correspondence,
+    transform_points,
+    turn_angle,
+)
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import (
     Action,
-    HalfTurn,
+    HandTurn,
     Policy,
     carried_by,
     demo_table,
     interaction_pose,
     register_policy,
     relative_pose,
-    turned_about_held,
+    turned_about_object,
 )
 from manilong_ms.tasks.registry import get_task
 
@@ -50,19 +57,17 @@ RADIUS = 0.01
 MIN_PAIRS = 8
 
 
-def symmetric_equivalent(pose: np.ndarray, near: np.ndarray, order: int | None) -> np.ndarray:
-    """``pose`` (4x4) of an object that looks the same turned about its own z axis (``order`` 0: by any angle, n: by
-    multiples of 2 pi / n, None: not symmetric), turned to the equivalent pose whose rotation is nearest
-    ``near``'s: a cup's spin is no part of its ground truth."""
-    if order is None:
+def symmetric_equivalent(pose: np.ndarray, near: np.ndarray, symmetry: tuple[int, str] | None) -> np.ndarray:
+    """``pose`` (4x4) of an object that looks the same turned about its own axis (``symmetry``: (order, axis), order
+    0: by any angle, n: by multiples of 2 pi / n; None: not symmetric), turned to the equivalent pose whose rotation
+    is nearest ``near``'s: a cup's spin is no part of its ground truth."""
+    if symmetry is None:
         return pose
-    relative = pose[:3, :3].T @ near[:3, :3]
-    turn = np.arctan2(relative[1, 0] - relative[0, 1], relative[0, 0] + relative[1, 1])
+    order, axis = symmetry
+    turn = turn_angle(pose[:3, :3].T @ near[:3, :3], axis)
     if order > 0:
         turn = 2 * np.pi / order * np.round(turn * order / (2 * np.pi))
-    spin = np.eye(4)
-    spin[:2, :2] = [[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]]
-    return pose @ spin
+    return pose @ axis_turn(turn, axis)
 
 
 @register_policy
@@ -78,9 +83,9 @@ class OraclePolicy(Policy):
                 f"{demo.seed} lacks them at frames {missing[:5]} (recorded before they were kept: regenerate it)"
             )
         self.demo, self.table, self.decision = demo, demo_table(demo), 0
-        self.symmetry_of = get_task(demo.task_id).symmetry_of
+        self.symmetry = get_task(demo.task_id).symmetry
         self.carry = carried_by(self.table)
-        self.half_turn = HalfTurn()
+        self.hand_turn = HandTurn()
         self.references: list[str] = []
         """per decision: what the action was carried by (``hold``, ``gripper``, or ``<segment>:<pairs|pose>``)"""
 
@@ -91,7 +96,7 @@ class OraclePolicy(Policy):
         if k >= len(self.table) - 1:
             return None
         self.decision += 1
-        self.half_turn.observe(obs.tcp_pose)
+        self.hand_turn.observe(obs.tcp_pose)
         target = self.table["action"][k].double().numpy()
         collision = bool(self.table["collision"][k])
         equivalents: tuple[np.ndarray, ...] = ()
@@ -99,17 +104,18 @@ class OraclePolicy(Policy):
             pose, reference, equivalents = self._carry_by_region(k, target, obs, seg)
         else:
             tcp = self.table["tcp"][k].double().numpy()
-            pose = relative_pose(self.carry[k], obs.tcp_pose, tcp, target, self.half_turn.turned)
+            pose = relative_pose(self.carry[k], obs.tcp_pose, tcp, target, self.hand_turn.offset)
             reference = self.carry[k]
         self.references.append(reference)
-        self.half_turn.executed(pose)
-        return Action(
+        action = Action(
             pose=pose,
             gripper_open=bool(self.table["action_gripper_open"][k] > 0.5),
             collision=collision,
             demo_step=k,
             equivalents=equivalents,
         )
+        self.hand_turn.executed(action)
+        return action
 
     def region(self, k: int, live_names: set[str]) -> str:
         """The ground-truth invariant region of frame k: the name of its segment nearest to where the interaction it
@@ -133,26 +139,33 @@ class OraclePolicy(Policy):
     def _carry_by_region(
         self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation
     ) -> tuple[np.ndarray, str, tuple[np.ndarray, ...]]:
-        """The live pose, what carried it, and its equivalents for a held object symmetric about its axis."""
-        pose, reference = self._region_pose(k, target, obs, seg)
-        pose = self.half_turn.live(pose)
+        """The live pose, what carried it, and its equivalents for a symmetric object: the one held, or where
+        nothing is held the region's object the gripper goes to (a new grasp, planned from the demo's form)."""
         frame = self.demo.decisions[k]
-        demo_tcp = self.half_turn.live(self.table["tcp"][k].double().numpy())  # turned as the live hand is
-        equivalents: tuple[np.ndarray, ...] = ()
-        for name in held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"]):
+        held = held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"])
+        if not held:
+            self.hand_turn.reset()
+        pose, reference = self._region_pose(k, target, obs, seg)
+        pose = self.hand_turn.live(pose)
+        demo_tcp = self.hand_turn.live(self.table["tcp"][k].double().numpy())  # turned as the live hand is
+        name = reference.split(":")[0]
+        equivalents = turned_about_object(
+            pose, np.linalg.inv(pose) @ pose_array_matrix(seg.poses[name]), self.symmetry(name)
+        )
+        for name in held:
             demo_grasp = np.linalg.inv(demo_tcp) @ pose_array_matrix(frame["poses"][name])
-            order = self.symmetry_of(name)
-            live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), obs.tcp_pose @ demo_grasp, order)
+            symmetry = self.symmetry(name)
+            live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), obs.tcp_pose @ demo_grasp, symmetry)
             live_grasp = np.linalg.inv(obs.tcp_pose) @ live
             pose = pose @ demo_grasp @ np.linalg.inv(live_grasp)
-            equivalents = turned_about_held(pose, live_grasp, order)
+            equivalents = turned_about_object(pose, live_grasp, symmetry)
         return pose, reference, equivalents
 
     def _region_pose(self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation) -> tuple[np.ndarray, str]:
         frame = self.demo.decisions[k]
         name = self.region(k, set(seg.poses))
         demo_pose = pose_array_matrix(frame["poses"][name])
-        live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), demo_pose, self.symmetry_of(name))
+        live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), demo_pose, self.symmetry(name))
         motion = live @ np.linalg.inv(demo_pose)
         demo_ids = [i for i, (n, _) in self.demo.id_map.items() if n == name]
         live_ids = [i for i, (n, _) in seg.id_map.items() if n == name]

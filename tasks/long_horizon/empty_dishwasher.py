@@ -119,7 +119,7 @@ class EmptyDishwasherEnv(ManiLongEnv):
 
     level = "LH-1"
     num_interactions = 6
-    symmetries = {"plate": 2}  # a disc, upright in its slot or lying flat
+    symmetries = {"plate": (0, "x")}  # a disc about its face normal
     hidden_at_reset = ("dishwasher_rack", "plate")
 
     @property
