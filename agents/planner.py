@@ -451,7 +451,8 @@ class MotionPlanner:
             if np.abs(nxt[idx] - q[idx]).max() > max_joint_step:
                 return PlanResult(False, reason=f"linear: joint jump {t:.0%} along the line (singularity)")
             if self._in_collision(nxt[idx]):
-                return PlanResult(False, reason=f"linear: collision {t:.0%} along the line")
+                pairs = ", ".join(self._collisions(nxt)[:3])
+                return PlanResult(False, reason=f"linear: collision {t:.0%} along the line ({pairs})")
             q = nxt
             path.append(q[idx].copy())
         _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)

@@ -16,7 +16,7 @@ from manilong_ms.geometry import axis_turn, pose_matrix, yaw_shift
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import policy_factory
 from manilong_ms.policy.imop import ImopPolicy, keyframe_decisions
-from manilong_ms.policy.oracle import OraclePolicy, symmetric_equivalent
+from manilong_ms.policy.oracle import MIN_PAIRS, OraclePolicy, symmetric_equivalent
 from manilong_ms.policy.replay import ReplayPolicy
 
 STACK, DRAWER = "ManiLong-StackBlocks-v1", "ManiLong-PutItemInDrawer-v1"
@@ -91,30 +91,46 @@ def test_the_oracle_regions_are_the_objects_each_motion_works_on(demos):
 
 
 @pytest.mark.slow
-def test_the_oracle_pose_follows_a_rigid_motion_of_the_scene(demos):
-    """Move the whole demo scene by a known yaw and shift: the oracle's action moves with it (equivariance)."""
-    oracle = OraclePolicy()
-    demo = load_demo(demos[STACK])
-    oracle.reset(demo)
-    k = [f["label"] for f in demo.decisions].index("above_cube_1")
+def _moved_scene(demo, oracle: OraclePolicy, k: int, T: np.ndarray, keep=None) -> tuple[Observation, Segmentation]:
+    """Demo frame ``k`` with the whole scene moved by ``T``, as a live observation; ``keep``: which points stay."""
     frame = demo.decisions[k]
-    T = yaw_shift(torch.tensor([0.6], dtype=torch.float64), torch.tensor([[0.05, -0.03]], dtype=torch.float64))[0]
-    T = T.numpy()
     xyz = frame["xyz"].astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    keep = np.ones(len(xyz), dtype=bool) if keep is None else keep
     poses = {}
     for name, p in frame["poses"].items():
         moved = T @ pose_matrix(torch.from_numpy(p)).numpy()
         w, x, y, z = _quat(moved[:3, :3])
         poses[name] = np.array([*moved[:3, 3], w, x, y, z])
     tcp = T @ oracle.table["tcp"][k].double().numpy()
-    obs = Observation(xyz.astype(np.float32), frame["rgb"], np.zeros(9), tcp, 0.08)
-    seg = Segmentation(frame["seg"], demo.id_map, poses)
+    obs = Observation(xyz[keep].astype(np.float32), frame["rgb"][keep], np.zeros(9), tcp, 0.08)
+    return obs, Segmentation(frame["seg"][keep], demo.id_map, poses)
+
+
+def test_the_oracle_pose_follows_a_rigid_motion_of_the_scene(demos):
+    """Move the whole demo scene by a known yaw and shift: the oracle's action moves with it (equivariance)."""
+    oracle = OraclePolicy()
+    demo = load_demo(demos[STACK])
+    oracle.reset(demo)
+    k = [f["label"] for f in demo.decisions].index("above_cube_1")
+    T = yaw_shift(torch.tensor([0.6], dtype=torch.float64), torch.tensor([[0.05, -0.03]], dtype=torch.float64))[0]
+    T = T.numpy()
     oracle.decision = k
-    action = oracle.act(obs, seg)
+    action = oracle.act(*_moved_scene(demo, oracle, k, T))
     expected = T @ oracle.table["action"][k].double().numpy()
     assert oracle.references[-1] == "target_cube_1:pairs"
     assert np.abs(action.pose[:3, 3] - expected[:3, 3]).max() < 2e-3
     assert np.allclose(action.pose[:3, :3], expected[:3, :3], atol=5e-3)
+    # where the live cloud shows only a strip of the cube, its pairs cannot fix the rotation: the true motion serves
+    frame = demo.decisions[k]
+    xyz = frame["xyz"].astype(np.float64)
+    cube = np.isin(frame["seg"], [i for i, (n, _) in demo.id_map.items() if n == "target_cube_1"])
+    line = (np.abs(xyz[:, 0] - np.median(xyz[cube, 0])) < 0.003) & (np.abs(xyz[:, 2] - xyz[cube, 2].max()) < 0.004)
+    strip = ~cube | line  # a line across the cube's top face
+    assert MIN_PAIRS <= (cube & strip).sum() < cube.sum() / 4
+    oracle.decision = k
+    action = oracle.act(*_moved_scene(demo, oracle, k, T, strip))
+    assert oracle.references[-1] == "target_cube_1:pose"
+    np.testing.assert_allclose(action.pose, expected, atol=1e-6)
     # a demo recorded without the object poses cannot drive the oracle
     frames = [{key: v for key, v in f.items() if key != "poses"} for f in demo.decisions]
     stripped = dataclasses.replace(demo, decisions=frames)

@@ -160,7 +160,7 @@ def test_a_held_object_is_carried_with_the_hand_and_kept_clear_of_the_scene(plan
     goal = sapien.Pose(start.p + [0.0, 0.25, 0.0], start.q)
     assert planner.plan(q, goal, linear=True, ignore=("cup",)).success, "the arm alone clears the wall"
     blocked = planner.plan(q, goal, linear=True, carried=("cup",))
-    assert not blocked.success and "collision" in blocked.reason
+    assert not blocked.success and "collision" in blocked.reason and "cup-wall" in blocked.reason
     free = planner.plan(q, goal, carried=("cup",))
     assert free.success
     in_tcp = start.inv() * cup.pose

@@ -16,7 +16,8 @@ ManiLong-Shot follows too):
   correspondences pair each demo region point with the live point of the same object that the true object motion
   T = P_live P_k^-1 brings it nearest to (mutual nearest neighbours within ``RADIUS``); the weighted Procrustes of
   those pairs (``geometry.pose_from_correspondence``, as the matcher's) gives the live pose. When the live cloud
-  shows too little of the object (fewer than ``MIN_PAIRS`` pairs) the true motion T is used directly. While the
+  shows too little of the object (fewer than ``MIN_PAIRS`` pairs, or pairs along a strip: ``MIN_SPREAD``) the true
+  motion T is used directly. While the
   gripper holds an object, the pose also corrects for where that object sits in the live grasp against the demo's
   (the true counterpart of the positioning network): the held object, not the TCP, is brought to its demo pose
   relative to the region.
@@ -55,6 +56,10 @@ STATIC_CLASSES = ("background", "table", "ground", "robot")
 RADIUS = 0.01
 """m: ground-truth correspondences are mutual nearest neighbours closer than this after the true object motion"""
 MIN_PAIRS = 8
+MIN_SPREAD = 0.01
+"""m: the pairs' spread across their main direction (RMS, the second principal axis) below which their Procrustes
+is ill-conditioned and the true motion is used: a strip of a tray's rim seen past the hand, 8 cm by 3 mm, put the
+grasp 7 degrees and 2.5 cm off"""
 
 
 def symmetric_equivalent(pose: np.ndarray, near: np.ndarray, symmetry: tuple[int, str] | None) -> np.ndarray:
@@ -68,6 +73,11 @@ def symmetric_equivalent(pose: np.ndarray, near: np.ndarray, symmetry: tuple[int
     if order > 0:
         turn = 2 * np.pi / order * np.round(turn * order / (2 * np.pi))
     return pose @ axis_turn(turn, axis)
+
+
+def _spread(points: np.ndarray) -> float:
+    """The RMS spread (m) of ``points`` (K, 3) along their second principal axis."""
+    return float(np.linalg.svd(points - points.mean(0), compute_uv=False)[1] / np.sqrt(len(points)))
 
 
 @register_policy
@@ -172,7 +182,7 @@ class OraclePolicy(Policy):
         src = torch.from_numpy(frame["xyz"][np.isin(frame["seg"], demo_ids)].astype(np.float64))
         dst = torch.from_numpy(np.asarray(obs.xyz)[np.isin(seg.ids, live_ids)].astype(np.float64))
         pairs = mutual_nearest(transform_points(torch.from_numpy(motion), src), dst, RADIUS)
-        if len(pairs) >= MIN_PAIRS:
+        if len(pairs) >= MIN_PAIRS and _spread(src[pairs[:, 0]].numpy()) >= MIN_SPREAD:
             corr = torch.zeros(1, len(src), len(dst), dtype=torch.float64)
             corr[0, pairs[:, 0], pairs[:, 1]] = 1.0
             reg = pose_from_correspondence(src[None], dst[None], corr, torch.from_numpy(target)[None], len(pairs))
