@@ -282,7 +282,7 @@ class MotionPlanner:
         seeded: closed-loop IK from ``qpos``, then from a fixed set of start configurations)."""
         qpos = np.asarray(qpos, dtype=np.float64)
         return any(
-            self._reachable(self.planner.transform_goal_to_wrt_base(np.hstack([p.p, p.q])), qpos)
+            not self._unreachable(self.planner.transform_goal_to_wrt_base(np.hstack([p.p, p.q])), qpos)
             for p in (poses if isinstance(poses, list) else [poses])
         )
 
@@ -328,19 +328,19 @@ class MotionPlanner:
             if not self._in_collision(q[self.planner.move_group_joint_indices]):
                 yield q
 
-    def _unreachable_reason(self, goal_base: np.ndarray, qpos: np.ndarray) -> str:
-        """Why no collision-free IK solution reaches the goal: none within the joint limits (reach), or what the
+    def _unreachable(self, goal_base: np.ndarray, qpos: np.ndarray) -> str:
+        """Why no collision-free IK solution reaches the goal, "" where one does (``_ik_within_limits`` with
+        ``REACH_RESTARTS``, stopping at the first clear one): none within the joint limits (reach), or what the
         first solution within them collides with (the obstacle in the way), so that failures can be counted by
         cause."""
-        q = next(self._ik_within_limits(goal_base, qpos, REACH_RESTARTS), None)
-        if q is None:
+        first = None
+        for q in self._ik_within_limits(goal_base, qpos, REACH_RESTARTS):
+            if not self._in_collision(q[self.planner.move_group_joint_indices]):
+                return ""
+            first = q if first is None else first
+        if first is None:
             return "IK: no solution within the joint limits reaches the pose"
-        return f"IK: no collision-free solution reaches the pose (in the way: {', '.join(self._collisions(q)[:3])})"
-
-    def _reachable(self, goal_base: np.ndarray, qpos: np.ndarray) -> bool:
-        """Whether a collision-free IK solution exists (``_ik_solutions`` with ``REACH_RESTARTS``, stopping at the
-        first)."""
-        return next(self._ik_solutions(goal_base, qpos, REACH_RESTARTS), None) is not None
+        return f"IK: no collision-free solution reaches the pose (in the way: {', '.join(self._collisions(first)[:3])})"
 
     def _free_path_goals(self, goal_base: np.ndarray, qpos: np.ndarray) -> list[np.ndarray]:
         """The arm configurations a free (RRT-Connect) path is planned to, best first: the distinct
@@ -458,11 +458,11 @@ class MotionPlanner:
         _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
         return PlanResult(True, positions, "", "linear")
 
-    def _self_motion(self, qpos: np.ndarray, end: np.ndarray, step: float = 0.05) -> np.ndarray | None:
+    def _self_motion(self, qpos: np.ndarray, end: np.ndarray, step: float = 0.05) -> tuple[np.ndarray | None, str]:
         """A joint path from ``qpos`` to the full joint vector ``end`` (another configuration with the TCP at the
         same pose) that keeps the TCP there: closed-loop IK at that pose from configurations interpolated between
-        the two, every ``step`` rad of the joint that moves most, collision-checked and time-parameterised; None
-        where the IK leaves the pose or its branch, or collides."""
+        the two, every ``step`` rad of the joint that moves most, collision-checked and time-parameterised; None and
+        why where the IK leaves the pose, its branch or the joint limits, or the arm collides."""
         idx = self.planner.move_group_joint_indices
         pose = self._ee_pose(qpos)
         n = max(2, int(np.ceil(np.abs(end[idx] - qpos[idx]).max() / step)))
@@ -472,13 +472,13 @@ class MotionPlanner:
             seed[idx] = qpos[idx] + (end[idx] - qpos[idx]) * i / n
             nxt = self._ik_near(pose, seed)
             if nxt is None or not self._within_limits(nxt) or np.abs(nxt[idx] - q[idx]).max() > 2 * step:
-                return None
+                return None, f"the IK leaves the pose or the joint limits {i / n:.0%} of the way round"
             if self._in_collision(nxt[idx]):
-                return None
+                return None, f"the arm collides {i / n:.0%} of the way round ({', '.join(self._collisions(nxt)[:3])})"
             q = nxt
             path.append(q[idx].copy())
         _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
-        return positions
+        return positions, ""
 
     def _line_after_self_motion(self, qpos: np.ndarray, goal_base: np.ndarray, check: list[str]) -> PlanResult:
         """A straight TCP line to the goal from another arm configuration at the TCP's present pose, reached by a
@@ -497,12 +497,12 @@ class MotionPlanner:
                 continue
             self._set_enabled(check, True)
             try:
-                motion = self._self_motion(qpos, q1)
+                motion, why = self._self_motion(qpos, q1)
             finally:
                 self._set_enabled(check, False)
             if motion is not None:
                 return PlanResult(True, np.vstack([motion, line.path]), "", "self_motion+linear")
-            reason = "self-motion: the elbow cannot move round clear of the scene"
+            reason = f"self-motion: {why}"
         return PlanResult(False, reason=reason)
 
     def plan(
@@ -540,8 +540,9 @@ class MotionPlanner:
             # IK first: it is bounded (a fixed number of restarts), while mplib's screw loop can wander for
             # tens of thousands of steps toward an unreachable goal and still report success
             goal_base = self.planner.transform_goal_to_wrt_base(goal)
-            if not self._reachable(goal_base, qpos):
-                return PlanResult(False, reason=self._unreachable_reason(goal_base, qpos))
+            unreachable = self._unreachable(goal_base, qpos)
+            if unreachable:
+                return PlanResult(False, reason=unreachable)
             line = self._plan_linear(qpos, goal_base) if linear else None
             if line is not None and line.success:
                 return line

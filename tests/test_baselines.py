@@ -12,7 +12,8 @@ from manilong_ms.decompose import keyframes
 from manilong_ms.demos import DemoError, load_demo
 from manilong_ms.eval.protocol import Protocol
 from manilong_ms.eval.rollout import run_episode
-from manilong_ms.geometry import axis_turn, pose_matrix, yaw_shift
+from manilong_ms.geometry import HALF_TURN, axis_turn, pose_matrix, yaw_shift
+from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import policy_factory
 from manilong_ms.policy.imop import ImopPolicy, keyframe_decisions
@@ -136,6 +137,27 @@ def test_the_oracle_pose_follows_a_rigid_motion_of_the_scene(demos):
     stripped = dataclasses.replace(demo, decisions=frames)
     with pytest.raises(DemoError, match="object poses"):
         OraclePolicy().reset(stripped)
+
+
+def test_the_oracle_forgets_the_hands_offset_only_where_a_new_grasp_starts(demos):
+    """The hand's offset from the demo's form (here half a turn, as after a handle gripped turned) starts afresh at
+    a region move with the gripper open, a new grasp planned from the demo's form; it stays at one with the gripper
+    closed, where the planner is offered the one form the hand is in, even with nothing held (the closed hand that
+    pushes an oven door down: here the cube carried to the stack, its pose left out of the live scene)."""
+    demo = load_demo(demos[STACK])
+    oracle = OraclePolicy()
+    oracle.reset(demo)
+    region = [k for k, carry in enumerate(oracle.carry) if carry == "region"]
+    opened = next(k for k in region if oracle.table["gripper_open"][k] > 0.5)
+    closed = next(k for k in region if oracle.table["gripper_open"][k] < 0.5)
+    for k, offset in ((closed, HALF_TURN), (opened, np.eye(4))):
+        oracle.reset(demo)
+        oracle.hand_turn.offset = HALF_TURN.copy()
+        oracle.decision = k
+        obs, seg = _moved_scene(demo, oracle, k, np.eye(4))
+        held = held_objects(demo, demo.decisions[k]["step"])
+        oracle.act(obs, Segmentation(seg.ids, seg.id_map, {n: p for n, p in seg.poses.items() if n not in held}))
+        np.testing.assert_allclose(oracle.hand_turn.offset, offset)
 
 
 def test_a_symmetric_objects_spin_is_no_part_of_the_oracles_ground_truth():

@@ -149,11 +149,12 @@ class OraclePolicy(Policy):
     def _carry_by_region(
         self, k: int, target: np.ndarray, obs: Observation, seg: Segmentation
     ) -> tuple[np.ndarray, str, tuple[np.ndarray, ...]]:
-        """The live pose, what carried it, and its equivalents for a symmetric object: the one held, or where
-        nothing is held the region's object the gripper goes to (a new grasp, planned from the demo's form)."""
+        """The live pose, what carried it, and its equivalents for a symmetric object: the one held, or where the
+        gripper is open the region's object it goes to (a new grasp, planned from the demo's form: the hand's offset
+        starts afresh; a closed empty hand pushing a door keeps its half turn)."""
         frame = self.demo.decisions[k]
         held = held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"])
-        if not held:
+        if bool(self.table["gripper_open"][k] > 0.5):
             self.hand_turn.reset()
         pose, reference = self._region_pose(k, target, obs, seg)
         pose = self.hand_turn.live(pose)
