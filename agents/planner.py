@@ -42,6 +42,9 @@ where none is collision-free."""
 CARRIED_CLEARANCE = 0.005
 """m: a carried object's box is this much smaller on every side than its obstacle box, so that resting where it is
 put (a cup 1 mm above a shelf) is not a collision"""
+SELF_MOTION_STEP, SELF_MOTION_STEPS, SELF_MOTION_LINE_EVERY = 0.05, 60, 4
+"""a self-motion's step round the null space (rad), the most steps it takes each way, and how many steps apart it
+tries the line (``MotionPlanner._line_after_self_motion``)"""
 OMPL_SEED = 1
 """the seed OMPL's sampler starts from at every RRT-Connect plan (``_seeded_ompl``)"""
 
@@ -458,52 +461,56 @@ class MotionPlanner:
         _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
         return PlanResult(True, positions, "", "linear")
 
-    def _self_motion(self, qpos: np.ndarray, end: np.ndarray, step: float = 0.05) -> tuple[np.ndarray | None, str]:
-        """A joint path from ``qpos`` to the full joint vector ``end`` (another configuration with the TCP at the
-        same pose) that keeps the TCP there: closed-loop IK at that pose from configurations interpolated between
-        the two, every ``step`` rad of the joint that moves most, collision-checked and time-parameterised; None and
-        why where the IK leaves the pose, its branch or the joint limits, or the arm collides."""
-        idx = self.planner.move_group_joint_indices
-        pose = self._ee_pose(qpos)
-        n = max(2, int(np.ceil(np.abs(end[idx] - qpos[idx]).max() / step)))
-        path, q = [qpos[idx].copy()], qpos.copy()
-        for i in range(1, n + 1):
-            seed = q.copy()
-            seed[idx] = qpos[idx] + (end[idx] - qpos[idx]) * i / n
-            nxt = self._ik_near(pose, seed)
-            if nxt is None or not self._within_limits(nxt) or np.abs(nxt[idx] - q[idx]).max() > 2 * step:
-                return None, f"the IK leaves the pose or the joint limits {i / n:.0%} of the way round"
-            if self._in_collision(nxt[idx]):
-                return None, f"the arm collides {i / n:.0%} of the way round ({', '.join(self._collisions(nxt)[:3])})"
-            q = nxt
-            path.append(q[idx].copy())
-        _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
-        return positions, ""
-
     def _line_after_self_motion(self, qpos: np.ndarray, goal_base: np.ndarray, check: list[str]) -> PlanResult:
         """A straight TCP line to the goal from another arm configuration at the TCP's present pose, reached by a
-        ``_self_motion`` (the TCP, and what the gripper holds, stay put while the elbow moves round) checked against
-        the obstacles ``check`` as well: the demo's straight descent with a tray, repeated from a live grasp, met
-        the arm itself (link2 against link6) in the configuration it started from, not in another."""
+        self-motion: the elbow walks round the arm's null space (one way, then the other) in steps of
+        ``SELF_MOTION_STEP`` rad, each brought back onto the pose by closed-loop IK, with the TCP (and what the
+        gripper holds) held. The walk is checked against the obstacles ``check`` as well, but for the pairs that
+        collide where it starts (the fingers round a held handle: the hand stays where it is); every
+        ``SELF_MOTION_LINE_EVERY`` steps the line is tried from where it has got. The demo's straight descent with a
+        tray, repeated from a live grasp, met the arm itself (link2 against link6) in the configuration it started
+        from, not in another."""
         idx = self.planner.move_group_joint_indices
-        start = self._ee_pose(qpos)
-        reason = "self-motion: no other configuration at the start pose"
-        for q1 in self._ik_solutions(start, qpos):
-            if np.abs(q1[idx] - qpos[idx]).max() < 0.05:
-                continue
-            line = self._plan_linear(q1, goal_base)
-            if not line.success:
-                reason = f"self-motion: {line.reason} from the other configurations"
-                continue
-            self._set_enabled(check, True)
-            try:
-                motion, why = self._self_motion(qpos, q1)
-            finally:
+        model, link = self.planner.pinocchio_model, self.planner.move_group_link_id
+        pose = self._ee_pose(qpos)
+        self._set_enabled(check, True)
+        touching = set(self._collisions(qpos))
+        self._set_enabled(check, False)
+        reasons = []
+        for direction in (1.0, -1.0):
+            q, path, heading = qpos.copy(), [qpos[idx].copy()], None
+            for k in range(1, SELF_MOTION_STEPS + 1):
+                model.compute_forward_kinematics(q)
+                null = np.linalg.svd(model.compute_single_link_jacobian(q, link)[:, idx])[2][-1]
+                heading = direction * null if heading is None else np.sign(np.dot(null, heading)) * null
+                seed = q.copy()
+                seed[idx] += SELF_MOTION_STEP * heading
+                nxt = self._ik_near(pose, seed)
+                if (
+                    nxt is None
+                    or not self._within_limits(nxt)
+                    or np.abs(nxt[idx] - q[idx]).max() > 2 * SELF_MOTION_STEP
+                ):
+                    reasons.append(f"the IK leaves the pose or the joint limits {k * SELF_MOTION_STEP:.2f} rad round")
+                    break
+                self._set_enabled(check, True)
+                colliding = sorted(set(self._collisions(nxt)) - touching)
                 self._set_enabled(check, False)
-            if motion is not None:
-                return PlanResult(True, np.vstack([motion, line.path]), "", "self_motion+linear")
-            reason = f"self-motion: {why}"
-        return PlanResult(False, reason=reason)
+                if colliding:
+                    reasons.append(
+                        f"the arm collides {k * SELF_MOTION_STEP:.2f} rad round ({', '.join(colliding[:3])})"
+                    )
+                    break
+                q = nxt
+                path.append(q[idx].copy())
+                if k % SELF_MOTION_LINE_EVERY == 0:
+                    line = self._plan_linear(q, goal_base)
+                    if line.success:
+                        _, motion, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
+                        return PlanResult(True, np.vstack([motion, line.path]), "", "self_motion+linear")
+            else:
+                reasons.append(f"no line from {SELF_MOTION_STEPS * SELF_MOTION_STEP:.1f} rad round")
+        return PlanResult(False, reason=f"self-motion: {'; '.join(reasons)}")
 
     def plan(
         self,

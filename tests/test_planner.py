@@ -142,6 +142,27 @@ def test_a_straight_line_blocked_in_one_arm_configuration_is_made_from_another(p
     assert np.abs(result.path[len(result.path) // 2] - q[:7]).max() > 0.3, "the arm moved round"
 
 
+def test_a_self_motion_holding_a_handle_is_not_blocked_by_the_handle(planner, env):
+    """The fingers round a handle collide with it where the walk round starts and all along it (the hand stays
+    put): those contacts do not stop the walk, any other does."""
+    q = _qpos(env).astype(np.float64)
+    q[:7] = [-0.756, -1.891, -0.787, 2.485, 1.128, 1.05, -2.599]
+    goal_base = np.array([-0.6087, 0.2267, 0.2064, 0.9517, -0.2341, -0.0882, 0.1781])
+    goal_base[3:] /= np.linalg.norm(goal_base[3:])
+    planner._qpos = q
+    tcp = planner._tcp_world(q)
+    handle = Box("handle", (0.005, 0.05, 0.005), sapien.Pose(tcp))
+    planner.set_obstacles(env.unwrapped.planning_obstacles() + [handle])
+    assert any("handle" in pair for pair in planner._collisions(q)), "the fingers are round the handle"
+    names = list(planner._boxes)
+    planner._set_enabled(names, False)  # the line itself is not collision-checked, as a demo's uncollision-checked
+    try:
+        result = planner._line_after_self_motion(q, goal_base, names)
+    finally:
+        planner._set_enabled(names, True)
+    assert result.success and result.method == "self_motion+linear", result.reason
+
+
 def _tcp_world(env, planner, q: np.ndarray) -> sapien.Pose:
     robot = env.unwrapped.agent.robot.pose
     tcp = planner._ee_pose(q)
