@@ -130,6 +130,17 @@ class ManiLongEnv(BaseEnv):
     reached; ``manilong diagnose`` counts a pose that differs from the oracle's by a turn about the vertical of its
     region's object as the same pose."""
 
+    grip_axes: ClassVar[dict[str, str]] = {}
+    """objects (segment names or fnmatch patterns) with a straight bar the gripper grips, -> the object-frame axis
+    the bar runs along ("x", "y" or "z": a sliding door's upright handle, "z"): the hand may grip the bar turned
+    about it, and where the demo's grip cannot be reached the oracle offers it turned so (about the bar's line
+    through the grip point)."""
+
+    @classmethod
+    def grip_axis(cls, name: str) -> str | None:
+        """The axis of ``name``'s bar (``grip_axes``), None when it has none."""
+        return next((axis for pattern, axis in cls.grip_axes.items() if fnmatch.fnmatchcase(name, pattern)), None)
+
     @classmethod
     def symmetry(cls, name: str) -> tuple[int, str] | None:
         """``name``'s symmetry: (order, axis), None when it has none."""

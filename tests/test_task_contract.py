@@ -71,6 +71,14 @@ def test_every_declared_symmetry_names_objects_of_the_scene(env):
         assert any(u.symmetry(name) == (order, axis) for name in names), f"{pattern} names no object of the scene"
 
 
+def test_every_declared_grip_axis_names_objects_of_the_scene(env):
+    u = env.unwrapped
+    names = [name for name, _ in u.segmentation_names().values()]
+    for pattern, axis in u.grip_axes.items():
+        assert axis in ("x", "y", "z"), f"{pattern}: axis {axis!r} (x, y or z)"
+        assert any(u.grip_axis(name) == axis for name in names), f"{pattern} names no object of the scene"
+
+
 def test_holding_still_never_succeeds_and_nothing_drifts(env):
     env.reset(seed=0)
     start = _movable_coordinates(env)

@@ -94,6 +94,7 @@ class OraclePolicy(Policy):
             )
         self.demo, self.table, self.decision = demo, demo_table(demo), 0
         self.symmetry = get_task(demo.task_id).symmetry
+        self.grip_axis = get_task(demo.task_id).grip_axis
         self.carry = carried_by(self.table)
         self.hand_turn = HandTurn()
         self.references: list[str] = []
@@ -151,18 +152,25 @@ class OraclePolicy(Policy):
     ) -> tuple[np.ndarray, str, tuple[np.ndarray, ...]]:
         """The live pose, what carried it, and its equivalents for a symmetric object: the one held, or where the
         gripper is open the region's object it goes to (a new grasp, planned from the demo's form: the hand's offset
-        starts afresh; a closed empty hand pushing a door keeps its half turn)."""
+        starts afresh; a closed empty hand pushing a door keeps its half turn), and for a bar the open hand goes to
+        grip (``grip_axes``) the grip turned about the bar."""
         frame = self.demo.decisions[k]
         held = held_objects(self.demo, frame["step"]) & set(seg.poses) & set(frame["poses"])
-        if bool(self.table["gripper_open"][k] > 0.5):
+        opened = bool(self.table["gripper_open"][k] > 0.5)
+        if opened:
             self.hand_turn.reset()
         pose, reference = self._region_pose(k, target, obs, seg)
+        motion = pose @ np.linalg.inv(target)
         pose = self.hand_turn.live(pose)
         demo_tcp = self.hand_turn.live(self.table["tcp"][k].double().numpy())  # turned as the live hand is
         name = reference.split(":")[0]
-        equivalents = turned_about_object(
-            pose, np.linalg.inv(pose) @ pose_array_matrix(seg.poses[name]), self.symmetry(name)
-        )
+        live_object = pose_array_matrix(seg.poses[name])
+        equivalents = turned_about_object(pose, np.linalg.inv(pose) @ live_object, self.symmetry(name))
+        axis = self.grip_axis(name)
+        if opened and axis is not None:  # the bar's line through where the hand grips it, the object's orientation
+            bar = live_object.copy()
+            bar[:3, 3] = (motion @ interaction_pose(self.table, self.carry, k))[:3, 3]
+            equivalents += turned_about_object(pose, np.linalg.inv(pose) @ bar, (0, axis))
         for name in held:
             demo_grasp = np.linalg.inv(demo_tcp) @ pose_array_matrix(frame["poses"][name])
             symmetry = self.symmetry(name)

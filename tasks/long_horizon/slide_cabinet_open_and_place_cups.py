@@ -138,6 +138,7 @@ class SlideCabinetOpenAndPlaceCupsEnv(ManiLongEnv):
     num_interactions = 6
     variation_names = DOOR_NAMES
     symmetries = {"cup": 0}
+    grip_axes = {"cabinet_door_*": "z"}  # the doors' upright handle bars
 
     @property
     def _default_human_render_camera_configs(self):
