@@ -253,10 +253,10 @@ class MotionPlanner:
         world.set_qpos_all(q)
         return bool(world.collide()) or bool(self._carried_collisions(q))
 
-    def _path_clear(self, path: np.ndarray) -> bool:
-        """Whether what the gripper carries stays clear of the obstacles along a path of mplib's (screw, RRT), which
-        checks the arm only."""
-        return not self._carried or not any(self._carried_collisions(q) for q in path)
+    def _path_ok(self, path: np.ndarray, qpos: np.ndarray) -> bool:
+        """Whether a path of mplib's (screw, RRT) from ``qpos`` is ``_jump_free`` and what the gripper carries stays
+        clear of the obstacles along it (mplib checks the arm only)."""
+        return _jump_free(path, qpos) and not any(self._carried_collisions(q) for q in path)
 
     def _ee_pose(self, full_q: np.ndarray) -> np.ndarray:
         model = self.planner.pinocchio_model
@@ -421,8 +421,7 @@ class MotionPlanner:
             res = self.planner.plan_qpos_to_qpos(
                 [end], qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit
             )
-        ok = res["status"] == "Success" and _jump_free(res["position"], qpos) and self._path_clear(res["position"])
-        return res["position"] if ok else None
+        return res["position"] if res["status"] == "Success" and self._path_ok(res["position"], qpos) else None
 
     def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
         # ``max_joint_step`` is per IK sample (a centimetre apart), before time parameterisation
@@ -473,9 +472,8 @@ class MotionPlanner:
         idx = self.planner.move_group_joint_indices
         model, link = self.planner.pinocchio_model, self.planner.move_group_link_id
         pose = self._ee_pose(qpos)
-        self._set_enabled(check, True)
+        self._set_enabled(check, True)  # for the walk; the line is planned without them
         touching = set(self._collisions(qpos))
-        self._set_enabled(check, False)
         reasons = []
         for direction in (1.0, -1.0):
             q, path, heading = qpos.copy(), [qpos[idx].copy()], None
@@ -493,9 +491,7 @@ class MotionPlanner:
                 ):
                     reasons.append(f"the IK leaves the pose or the joint limits {k * SELF_MOTION_STEP:.2f} rad round")
                     break
-                self._set_enabled(check, True)
                 colliding = sorted(set(self._collisions(nxt)) - touching)
-                self._set_enabled(check, False)
                 if colliding:
                     reasons.append(
                         f"the arm collides {k * SELF_MOTION_STEP:.2f} rad round ({', '.join(colliding[:3])})"
@@ -504,12 +500,15 @@ class MotionPlanner:
                 q = nxt
                 path.append(q[idx].copy())
                 if k % SELF_MOTION_LINE_EVERY == 0:
+                    self._set_enabled(check, False)
                     line = self._plan_linear(q, goal_base)
                     if line.success:
                         _, motion, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
                         return PlanResult(True, np.vstack([motion, line.path]), "", "self_motion+linear")
+                    self._set_enabled(check, True)
             else:
                 reasons.append(f"no line from {SELF_MOTION_STEPS * SELF_MOTION_STEP:.1f} rad round")
+        self._set_enabled(check, False)
         return PlanResult(False, reason=f"self-motion: {'; '.join(reasons)}")
 
     def plan(
@@ -555,7 +554,7 @@ class MotionPlanner:
                 return line
             res = self.planner.plan_screw(goal, qpos.copy(), time_step=self.control_dt)
             path = self._finish_on_target(res["position"], qpos, goal_base) if res["status"] == "Success" else None
-            if path is not None and _jump_free(path, qpos) and self._path_clear(path):
+            if path is not None and self._path_ok(path, qpos):
                 return PlanResult(True, path, "", "screw")
             screw_reason = res["status"] if res["status"] != "Success" else "ended off target, jumped or collided"
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
@@ -580,7 +579,7 @@ class MotionPlanner:
                 res = self.planner.plan_qpos_to_pose(
                     goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
                 )
-            if res["status"] == "Success" and _jump_free(res["position"], qpos) and self._path_clear(res["position"]):
+            if res["status"] == "Success" and self._path_ok(res["position"], qpos):
                 return PlanResult(True, self._unwound(res["position"], qpos), "", "rrt_connect")
             rrt_reason = res["status"] if res["status"] != "Success" else "joint jump or collision in the path"
             return PlanResult(False, reason=f"screw: {screw_reason}; rrt_connect: {rrt_reason}")

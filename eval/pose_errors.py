@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from manilong_ms.geometry import HALF_TURN, pose_array_matrix, yaw_about
+from manilong_ms.geometry import HALF_TURN, pose_array_matrix, turn_angle, yaw_about
 
 TOLERANCE = (2.0, 10.0)
 """cm, degrees: a pose this close to the oracle's counts as usable in the summary"""
@@ -23,8 +23,7 @@ def symmetric_pose_error(
     turn, else every 2 pi / order): the least error over ``pose`` turned by those turns, as a pose relative to a
     turned copy of the object is as good (in cm + deg / 5, so 2 cm weigh as much as 10 degrees)."""
     if order == 0:
-        relative = reference[:3, :3] @ pose[:3, :3].T
-        best = np.arctan2(relative[1, 0] - relative[0, 1], relative[0, 0] + relative[1, 1])
+        best = turn_angle(reference[:3, :3] @ pose[:3, :3].T, "z")
         turns = [best, best + np.pi]
     else:
         turns = [2 * np.pi * i / order for i in range(order)]

@@ -163,14 +163,16 @@ class OraclePolicy(Policy):
         motion = pose @ np.linalg.inv(target)
         pose = self.hand_turn.live(pose)
         demo_tcp = self.hand_turn.live(self.table["tcp"][k].double().numpy())  # turned as the live hand is
-        name = reference.split(":")[0]
-        live_object = pose_array_matrix(seg.poses[name])
-        equivalents = turned_about_object(pose, np.linalg.inv(pose) @ live_object, self.symmetry(name))
-        axis = self.grip_axis(name)
-        if opened and axis is not None:  # the bar's line through where the hand grips it, the object's orientation
-            bar = live_object.copy()
-            bar[:3, 3] = (motion @ interaction_pose(self.table, self.carry, k))[:3, 3]
-            equivalents += turned_about_object(pose, np.linalg.inv(pose) @ bar, (0, axis))
+        equivalents: tuple[np.ndarray, ...] = ()
+        if opened:
+            name = reference.split(":")[0]
+            live_object = pose_array_matrix(seg.poses[name])
+            equivalents = turned_about_object(pose, np.linalg.inv(pose) @ live_object, self.symmetry(name))
+            axis = self.grip_axis(name)
+            if axis is not None:  # the bar's line through where the hand grips it, in the object's orientation
+                bar = live_object.copy()
+                bar[:3, 3] = (motion @ interaction_pose(self.table, self.carry, k))[:3, 3]
+                equivalents += turned_about_object(pose, np.linalg.inv(pose) @ bar, (0, axis))
         for name in held:
             demo_grasp = np.linalg.inv(demo_tcp) @ pose_array_matrix(frame["poses"][name])
             symmetry = self.symmetry(name)
