@@ -125,9 +125,9 @@ def test_the_oracle_pose_follows_a_rigid_motion_of_the_scene(demos):
     frame = demo.decisions[k]
     xyz = frame["xyz"].astype(np.float64)
     cube = np.isin(frame["seg"], [i for i, (n, _) in demo.id_map.items() if n == "target_cube_1"])
-    line = (np.abs(xyz[:, 0] - np.median(xyz[cube, 0])) < 0.003) & (np.abs(xyz[:, 2] - xyz[cube, 2].max()) < 0.004)
-    strip = ~cube | line  # a line across the cube's top face
-    assert MIN_PAIRS <= (cube & strip).sum() < cube.sum() / 4
+    band = (np.abs(xyz[:, 0] - np.median(xyz[cube, 0])) < 0.008) & (np.abs(xyz[:, 2] - xyz[cube, 2].max()) < 0.004)
+    strip = ~cube | band  # a band 1.6 cm wide across the cube's top face: rank 2, spread across it under 1 cm
+    assert 2 * MIN_PAIRS <= (cube & strip).sum() < cube.sum() / 4
     oracle.decision = k
     action = oracle.act(*_moved_scene(demo, oracle, k, T, strip))
     assert oracle.references[-1] == "target_cube_1:pose"

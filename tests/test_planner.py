@@ -198,12 +198,13 @@ def test_a_held_object_is_carried_with_the_hand_and_kept_clear_of_the_scene(plan
 
 
 def test_what_a_carried_object_touches_at_the_start_does_not_block_it(planner, env):
-    """A cup standing on a block (its carried box 5 mm into it) is lifted off it: that contact is not a collision."""
+    """A cup whose carried box starts 3 cm into a block (deeper than the line's first centimetre) is lifted off it:
+    that contact is not a collision."""
     q = _qpos(env).astype(np.float64)
     start = _tcp_world(env, planner, q)
     cup_half = np.array([0.03, 0.03, 0.05])
     cup = Box("cup", tuple(cup_half), sapien.Pose(start.p - [0.0, 0.0, 0.05]))
-    block = Box("block", (0.1, 0.1, 0.02), sapien.Pose(start.p - [0.0, 0.0, 0.11]))
+    block = Box("block", (0.1, 0.1, 0.02), sapien.Pose(start.p - [0.0, 0.0, 0.085]))
     shrunk = fcl.CollisionObject(fcl.Box(2 * cup_half - 2 * CARRIED_CLEARANCE), cup.pose.p, cup.pose.q)
     under = fcl.CollisionObject(fcl.Box(2 * np.array(block.half_size)), block.pose.p, block.pose.q)
     assert fcl.collide(shrunk, under, fcl.CollisionRequest()).is_collision(), "the carried cup starts in the block"
