@@ -7,7 +7,7 @@ from mani_skill.utils.structs.pose import Pose
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.assets.colors import COLORS
 from manilong_ms.assets.cups import NEST_STEP
-from manilong_ms.tasks.long_horizon.stack_cups import CUP_MIN_DIST, SPAWN_HIGH, SPAWN_LOW
+from manilong_ms.tasks.cup_stacking import CUP_MIN_DIST, SPAWN_HIGH, SPAWN_LOW
 
 TASK = "ManiLong-StackCups-v1"
 
