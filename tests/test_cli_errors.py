@@ -78,7 +78,7 @@ CASES = {
     ),
     "unknown task": (
         ["solve", "--task", "ManiLong-Nothing-v1"],
-        "--task: unknown task id 'ManiLong-Nothing-v1'; known tasks: ManiLong-CloseJar-v1",
+        "--task: unknown task id 'ManiLong-Nothing-v1'; known tasks: ManiLong-",
     ),
     "unknown eval task": (
         [*EVAL[:4], "ManiLong-Nothing-v1", "--out", "run", "--data", "DATA"],

@@ -1,8 +1,8 @@
 import gymnasium as gym
 import pytest
-import sapien
 import torch
 from mani_skill.utils.structs.pose import Pose
+from scene_probes import actor_color
 
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.assets.colors import COLORS
@@ -28,11 +28,6 @@ def _put_lid(env, jar, dx=0.0, dz=0.0):
     env.unwrapped.lid.set_pose(Pose.create_from_pq(p[None], torch.tensor([[1.0, 0.0, 0.0, 0.0]])))
 
 
-def _color(actor) -> list[float]:
-    render = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return list(render.render_shapes[0].material.base_color[:3])
-
-
 def test_success_is_false_at_reset_and_jars_stay_in_their_region(env):
     variations = set()
     for seed in range(20):
@@ -52,8 +47,8 @@ def test_variation_colours_the_target_jar(env):
     for variation in (4, 7):
         env.reset(seed=0, options=dict(variation=variation))
         target, other = u.jars[variation % 2], u.jars[1 - variation % 2]
-        assert _color(target) == pytest.approx(COLORS[variation][1])
-        assert _color(other) != pytest.approx(COLORS[variation][1]), "the other jar must have another colour"
+        assert actor_color(target) == pytest.approx(COLORS[variation][1])
+        assert actor_color(other) != pytest.approx(COLORS[variation][1]), "the other jar must have another colour"
     with pytest.raises(ValueError, match="out of range"):
         env.reset(seed=0, options=dict(variation=20))
 

@@ -5,6 +5,7 @@ import pytest
 import sapien
 import torch
 from mani_skill.utils.structs.pose import Pose
+from scene_probes import actor_color
 
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.assets.colors import COLORS
@@ -36,11 +37,6 @@ def env():
     e = gym.make(TASK, obs_mode="none", control_mode="pd_joint_pos")
     yield e
     e.close()
-
-
-def _color(actor) -> list[float]:
-    render = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return list(render.render_shapes[0].material.base_color[:3])
 
 
 def _to_stand(env, xy: torch.Tensor) -> torch.Tensor:
@@ -86,7 +82,7 @@ def test_the_target_peg_has_the_variations_colour_and_the_others_differ(env):
     u = env.unwrapped
     for variation in (0, 9, 19):
         env.reset(seed=variation, options=dict(variation=variation))
-        colors = [tuple(_color(peg)) for peg in u.pegs]
+        colors = [tuple(actor_color(peg)) for peg in u.pegs]
         assert colors[0] == pytest.approx(COLORS[variation][1])
         assert len(set(colors)) == 3, "three different colours"
         torch.testing.assert_close(torch.tensor(u.task_state()["peg"].p, dtype=torch.float32), u.target_peg.pose.p[0])

@@ -2,9 +2,9 @@ import math
 
 import gymnasium as gym
 import pytest
-import sapien
 import torch
 from mani_skill.utils.structs.pose import Pose
+from scene_probes import actor_color
 
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.assets.colors import COLORS
@@ -34,11 +34,6 @@ def env():
     e = gym.make(TASK, obs_mode="none", control_mode="pd_joint_pos")
     yield e
     e.close()
-
-
-def _color(actor) -> list[float]:
-    render = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return list(render.render_shapes[0].material.base_color[:3])
 
 
 def test_the_layout_stays_in_its_ranges(env):
@@ -93,8 +88,10 @@ def test_the_target_holder_has_the_variations_colour_and_task_state_its_bulb(env
     for variation in (6, 11):
         env.reset(seed=2, options=dict(variation=variation))
         k = variation % 2
-        assert _color(u.holders[k]) == pytest.approx(COLORS[variation][1])
-        assert _color(u.holders[1 - k]) != pytest.approx(COLORS[variation][1]), "the other holder has another colour"
+        assert actor_color(u.holders[k]) == pytest.approx(COLORS[variation][1])
+        assert actor_color(u.holders[1 - k]) != pytest.approx(COLORS[variation][1]), (
+            "the other holder has another colour"
+        )
         state = u.task_state()
         assert state["target"] == k and state["name"] == u.bulbs[k].name
         assert state["bulb"].p[:2] == pytest.approx(state["holder"].p[:2], abs=1e-6)

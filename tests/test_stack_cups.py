@@ -1,8 +1,8 @@
 import gymnasium as gym
 import pytest
-import sapien
 import torch
 from mani_skill.utils.structs.pose import Pose
+from scene_probes import actor_color, hold_still
 
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.assets.colors import COLORS
@@ -27,19 +27,6 @@ def _nest(env, cups, into, dx=0.0, dz=0.0):
         cup.set_pose(Pose.create_from_pq(p[None], torch.tensor([[1.0, 0.0, 0.0, 0.0]])))
 
 
-def _hold(env, steps):
-    u = env.unwrapped
-    hold = torch.cat([u.agent.robot.get_qpos()[0, :7], torch.ones(1)])
-    for _ in range(steps):
-        _, _, _, _, info = env.step(hold)
-    return info
-
-
-def _color(actor) -> list[float]:
-    render = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return list(render.render_shapes[0].material.base_color[:3])
-
-
 def test_success_is_false_at_reset_and_cups_stay_in_their_region(env):
     variations = set()
     for seed in range(20):
@@ -57,8 +44,8 @@ def test_success_is_false_at_reset_and_cups_stay_in_their_region(env):
 def test_variation_colours_the_base_cup(env):
     u = env.unwrapped
     env.reset(seed=0, options=dict(variation=6))
-    assert _color(u.base_cup) == pytest.approx(COLORS[6][1])
-    assert all(_color(c) != pytest.approx(COLORS[6][1]) for c in u.stacked_cups), "the other cups differ"
+    assert actor_color(u.base_cup) == pytest.approx(COLORS[6][1])
+    assert all(actor_color(c) != pytest.approx(COLORS[6][1]) for c in u.stacked_cups), "the other cups differ"
     with pytest.raises(ValueError, match="out of range"):
         env.reset(seed=0, options=dict(variation=20))
 
@@ -68,7 +55,7 @@ def test_nested_cups_succeed_and_stay_nested(env):
     env.reset(seed=1)
     _nest(env, u.stacked_cups, u.base_cup)
     assert u.evaluate()["success"].all(), "cups 1 and 3 nested in cup 2 must succeed"
-    info = _hold(env, 20)
+    info = hold_still(env, 20)
     assert info["success"].all(), "the nested stack must stay"
     heights = torch.stack([c.pose.p[0, 2] for c in u.stacked_cups]) - u.base_cup.pose.p[0, 2]
     torch.testing.assert_close(heights, torch.tensor([NEST_STEP, 2 * NEST_STEP]), atol=2e-3, rtol=0)

@@ -1,7 +1,7 @@
 import gymnasium as gym
 import pytest
-import sapien
 import torch
+from scene_probes import actor_color
 
 import manilong_ms.tasks  # noqa: F401
 from manilong_ms.tasks.long_horizon.stack_cups_blocks import (
@@ -23,8 +23,7 @@ def env():
 
 
 def _color(actor) -> tuple[float, ...]:
-    render = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return tuple(round(c, 4) for c in render.render_shapes[0].material.base_color[:3])
+    return tuple(round(c, 4) for c in actor_color(actor))
 
 
 def test_the_block_pile_shows_the_base_cups_colour_three_times_and_cup_3s_once(env):

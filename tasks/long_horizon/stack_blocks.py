@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import math
 
-import sapien
 import torch
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
-from manilong_ms.assets.colors import COLOR_NAMES, COLORS
-from manilong_ms.assets.primitives import build_cube, build_pad, set_color
-from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose
+from manilong_ms.assets.primitives import build_pad
+from manilong_ms.tasks.base import NearMiss, np_pose
 from manilong_ms.tasks.registry import register_solver, register_task
-from manilong_ms.tasks.sampling import sample_separated_xy, top_down_grasps, yaw_of, yaw_quat
+from manilong_ms.tasks.sampling import (
+    boxes_overlap,
+    grasp_yaw,
+    sample_separated_xy,
+    top_down_grasps,
+    yaw_quat,
+)
 from manilong_ms.tasks.skills import lift, place_held, release_and_retreat, top_down_grasp
+from manilong_ms.tasks.target_cubes import TargetCubesEnv
 
 CUBE_HALF = 0.025
 CUBE_MASS = 0.125
@@ -28,7 +32,7 @@ SPAWN_LOW, SPAWN_HIGH = (-0.25, -0.28), (0.10, 0.28)
 
 
 @register_task("ManiLong-StackBlocks-v1", max_episode_steps=2000)
-class StackBlocksEnv(ManiLongEnv):
+class StackBlocksEnv(TargetCubesEnv):
     """
     **Task Description:**
     Four cubes share the target colour and four distractors share another. Pick the four target cubes one by
@@ -50,20 +54,12 @@ class StackBlocksEnv(ManiLongEnv):
     level = "LH-3"
     num_interactions = 12
     in_slice = True
-    variation_names = COLOR_NAMES
     symmetries = {"*_cube_*": 4, "target_pad": 4}
-    interchangeable = ("target_cube_*",)
+    num_targets, num_distractors, cube_half, cube_mass = NUM_TARGETS, NUM_DISTRACTORS, CUBE_HALF, CUBE_MASS
 
     def _load_task(self, options: dict):
         self.pad = build_pad(self.scene, "target_pad", PAD_HALF, (0.1, 0.7, 0.2))
-        self.targets = [build_cube(self.scene, f"target_cube_{i}", CUBE_HALF, CUBE_MASS) for i in range(NUM_TARGETS)]
-        self.distractors = [
-            build_cube(self.scene, f"distractor_cube_{i}", CUBE_HALF, CUBE_MASS) for i in range(NUM_DISTRACTORS)
-        ]
-
-    @property
-    def cubes(self):
-        return self.targets + self.distractors
+        self._load_cubes()
 
     def _initialize_task(self, env_idx: torch.Tensor, options: dict):
         b = len(env_idx)
@@ -78,31 +74,18 @@ class StackBlocksEnv(ManiLongEnv):
             cube.set_pose(_pose(pose))
             cube.set_linear_velocity(torch.zeros(b, 3))
             cube.set_angular_velocity(torch.zeros(b, 3))
-        palette = torch.tensor([rgb for _, rgb in COLORS])
-        target = self.variation[env_idx]
-        other = (target + torch.randint(1, len(COLORS), (b,))) % len(COLORS)
-        for cube in self.targets:
-            set_color(cube, env_idx, palette[target])
-        for cube in self.distractors:
-            set_color(cube, env_idx, palette[other])
+        self._color_cubes(env_idx)
 
     def _in_column(self) -> torch.Tensor:
-        """Whether each target cube's box, as it is turned, intersects the success column, (num_envs, 4): the
-        separating-axis test of the two boxes (the column's 3 world axes, the cube's 3 and their 9 cross
-        products; the pad is never rotated). A cube leaning against the stack with its centre off the column
-        does not count however its quaternion names its faces."""
+        """Whether each target cube's box, as it is turned, intersects the success column, (num_envs, 4)
+        (``boxes_overlap``; the pad is never rotated). A cube leaning against the stack with its centre off the
+        column does not count however its quaternion names its faces."""
         p = torch.stack([c.pose.p for c in self.targets], 1)  # (B, 4, 3)
         q = torch.stack([c.pose.q for c in self.targets], 1)
-        eye = torch.eye(3, device=p.device)
-        axes = quaternion_apply(q[:, :, None].expand(-1, -1, 3, -1), eye.expand(*p.shape[:2], 3, 3))  # rows: axes
-        world = eye.expand_as(axes)
-        cross = torch.linalg.cross(world[:, :, :, None], axes[:, :, None], dim=-1).flatten(2, 3)
-        tests = torch.cat([world, axes, cross], 2)  # (B, 4, 15, 3) the candidate separating axes
         center = self.pad.pose.p + torch.tensor([0.0, 0.0, PAD_HALF[2] + COLUMN_HEIGHT / 2], device=p.device)
-        gap = torch.einsum("bkj,bkij->bki", center[:, None] - p, tests).abs()
+        upright = torch.tensor([1.0, 0.0, 0.0, 0.0], device=p.device)
         column_half = torch.tensor([COLUMN_HALF, COLUMN_HALF, COLUMN_HEIGHT / 2], device=p.device)
-        reach = tests.abs() @ column_half + CUBE_HALF * torch.einsum("bkij,bklj->bkil", tests, axes).abs().sum(-1)
-        return (gap <= reach + 1e-6).all(-1)
+        return boxes_overlap(p, q, CUBE_HALF, center[:, None], upright, column_half)
 
     def _num_in_column(self) -> torch.Tensor:
         """How many target cubes intersect the success column, (num_envs,)."""
@@ -180,8 +163,7 @@ class StackBlocksEnv(ManiLongEnv):
 
     def planning_obstacles(self, env_index: int = 0) -> list[Box]:
         boxes = [Box("target_pad", PAD_HALF, np_pose(self.pad, env_index))]
-        boxes += [Box(c.name, (CUBE_HALF,) * 3, np_pose(c, env_index)) for c in self.cubes]
-        return super().planning_obstacles(env_index) + boxes
+        return super().planning_obstacles(env_index) + boxes + self.cube_boxes(env_index)
 
     def task_state(self) -> dict:
         return dict(
@@ -192,18 +174,6 @@ class StackBlocksEnv(ManiLongEnv):
 
 def _pose(raw: torch.Tensor) -> Pose:
     return Pose.create_from_pq(raw[:, :3], raw[:, 3:])
-
-
-def grasp_yaw(cube_pose: sapien.Pose, avoid_xy) -> float:
-    """Yaw of a top-down grasp across two opposite faces of a cube. Of the two face pairs it picks the one
-    that keeps the hand's long side (the fingers' closing axis, about 20 cm) from sweeping toward ``avoid_xy``."""
-    yaw = (yaw_of(cube_pose.q) + math.pi / 4) % (math.pi / 2) - math.pi / 4
-    dx, dy = avoid_xy[0] - cube_pose.p[0], avoid_xy[1] - cube_pose.p[1]
-
-    def sweep(a: float) -> float:  # |cos| between the closing axis (sin a, -cos a) and the direction to avoid
-        return abs(math.sin(a) * dx - math.cos(a) * dy)
-
-    return min((yaw, yaw + math.pi / 2 if yaw < 0 else yaw - math.pi / 2), key=sweep)
 
 
 @register_solver("ManiLong-StackBlocks-v1")
