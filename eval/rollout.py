@@ -47,15 +47,14 @@ def action_record(action: Action) -> dict:
 
 def action_motion(action: Action, gripper_open: bool, held: tuple[str, ...]) -> Motion:
     """The motion an action asks for: its pose and, while the gripper is open, its half turn about the approach
-    axis (an open parallel-jaw gripper is the same after it) in that order (the pose is in the demo's form, which the
-    demo reached: ``Motion.in_order``), and its equivalents where neither can be reached;
+    axis (an open parallel-jaw gripper is the same after it), and its equivalents where neither can be reached;
     collision-checked with what is held carried along (``Motion.carried``), or a straight TCP line without collision
     checking, from another arm configuration where the one it starts from cannot make it (``Motion.self_motion``: a
     demo's straight line repeated from a live grasp may fold the arm into itself)."""
     goals = (sapien.Pose(action.pose),) + ((sapien.Pose(action.pose @ HALF_TURN),) if gripper_open else ())
     fallbacks = tuple(sapien.Pose(p) for p in action.equivalents)
     linear = not action.collision
-    return Motion(goals, action.collision, linear, fallbacks=fallbacks, self_motion=linear, carried=held, in_order=True)
+    return Motion(goals, action.collision, linear, fallbacks=fallbacks, self_motion=linear, carried=held)
 
 
 def crash_reason(err: Exception) -> str:

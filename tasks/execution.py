@@ -2,8 +2,7 @@
 for every evaluation rollout (a batch of one in a CPU worker, or many in lockstep).
 
 A motion is planned by a ``MotionPlanner`` (screw, then RRT-Connect, or a straight TCP line; see
-``agents.planner``) to the first reachable of its equivalent goals (nearest the TCP's orientation first, or in their
-order: ``Motion.in_order``). The plans
+``agents.planner``) to the first reachable of its equivalent goals, nearest the TCP's orientation first. The plans
 of a batch are followed in lockstep, one joint target per control step: a shorter path holds its last target and an
 env without a motion holds its last target. Then each env that moved holds its path's end for up to
 ``SETTLE_STEPS`` until every arm joint is within ``SETTLE_TOL`` of it. A gripper change is ``GRIPPER_STEPS`` control
@@ -47,20 +46,14 @@ class Motion:
     self_motion: bool = False
     """a linear motion whose line fails may start from another arm configuration (``MotionPlanner.plan``)"""
     carried: tuple[str, ...] = ()
-    in_order: bool = False
-    """``goals`` tried in their order (a policy's goal in the demo's form before its half turn: the form the demo
-    reached), not from the orientation nearest the TCP's (the solvers' rule: the least turn of the wrist)"""
 
 
 def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_q: np.ndarray) -> PlanResult:
     """Plans from ``qpos`` to the first reachable of the motion's goals, tried from the orientation nearest the
-    TCP's current quaternion ``tcp_q`` (or in their order: ``Motion.in_order``), then of its fallbacks in their
-    order; a failed result's reason lists every goal's."""
-    goals = list(motion.goals)
-    if not motion.in_order:
-        goals.sort(key=lambda g: -abs(float(np.dot(g.q, tcp_q))))
+    TCP's current quaternion ``tcp_q``, then of its fallbacks in their order; a failed result's reason lists every
+    goal's."""
     reasons = []
-    for goal in goals + list(motion.fallbacks):
+    for goal in sorted(motion.goals, key=lambda g: -abs(float(np.dot(g.q, tcp_q)))) + list(motion.fallbacks):
         result = planner.plan(
             qpos, goal, motion.collision, motion.linear, motion.ignore, motion.self_motion, motion.carried
         )

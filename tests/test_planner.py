@@ -213,29 +213,6 @@ def test_what_a_carried_object_touches_at_the_start_does_not_block_it(planner, e
     assert planner.plan(q, up, linear=True, carried=("cup",)).success
 
 
-def test_a_rollouts_open_hand_tries_the_demos_form_before_its_half_turn(planner, env):
-    """Both forms reachable: the solvers' rule takes the one nearer the hand's orientation, a rollout the demo's form
-    (the pose the action names), which the demo reached, even where its half turn is the nearer."""
-    pose = sapien.Pose([0.05, 0.1, 0.15], top_down_quat(0.3))
-    action = Action(pose=pose.to_transformation_matrix(), gripper_open=True, collision=True, demo_step=0)
-    motion = action_motion(action, gripper_open=True, held=())
-    demo_form, half_turn = motion.goals
-    q = _qpos(env)
-
-    def nearer(result, goal: sapien.Pose, other: sapien.Pose) -> bool:
-        """The reached TCP's orientation (base frame) is nearer ``goal``'s than ``other``'s."""
-        full = q.copy()
-        full[: result.path.shape[1]] = result.path[-1]
-        reached = planner._ee_pose(full)[3:]
-        goals = [planner.planner.transform_goal_to_wrt_base(np.hstack([g.p, g.q]))[3:] for g in (goal, other)]
-        return abs(np.dot(reached, goals[0])) > abs(np.dot(reached, goals[1]))
-
-    planner.set_obstacles([])
-    assert nearer(plan_to_goals(planner, q, motion, half_turn.q), demo_form, half_turn)
-    solvers_rule = Motion(motion.goals)
-    assert nearer(plan_to_goals(planner, q, solvers_rule, half_turn.q), half_turn, demo_form)
-
-
 def test_a_rollout_carries_what_the_gripper_holds():
     action = Action(pose=np.eye(4), gripper_open=False, collision=True, demo_step=0)
     motion = action_motion(action, gripper_open=False, held=("cup",))

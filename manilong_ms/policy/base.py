@@ -201,8 +201,8 @@ HAND_TURN_METRES_PER_DEGREE = 0.002
 
 class HandTurn:
     """How the live hand stands against the demo's: the live TCP is the demo-form TCP times ``offset`` (4x4, in the
-    TCP's frame). The rollout offers an open gripper's goal and then its half turn about the approach axis (the live
-    hand can grip a handle turned against the demo's), then the action's
+    TCP's frame). The rollout offers an open gripper's goal and its half turn about the approach axis, nearer the
+    hand's orientation first (the live hand can grip a handle turned against the demo's), then the action's
     ``equivalents`` (``rollout.action_motion``); the offset follows the one the planner reached: half a turn, or a
     turn about a symmetric object's axis (a plate gripped further round its rim). A policy calls ``observe`` with
     the live TCP before it acts and ``executed`` with the action carried out; ``live`` puts a pose of the demo's
