@@ -1,5 +1,7 @@
 """RLBench's 20 named colours, in RLBench's order (colour variations index into this list)."""
 
+import torch
+
 COLORS: tuple[tuple[str, tuple[float, float, float]], ...] = (
     ("red", (1.0, 0.0, 0.0)),
     ("maroon", (0.5, 0.0, 0.0)),
@@ -23,3 +25,6 @@ COLORS: tuple[tuple[str, tuple[float, float, float]], ...] = (
     ("white", (1.0, 1.0, 1.0)),
 )
 COLOR_NAMES = tuple(name for name, _ in COLORS)
+
+PALETTE = torch.tensor([rgb for _, rgb in COLORS])
+"""the RGB of ``COLORS``, (20, 3), indexed by colour variation"""

@@ -12,7 +12,7 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
-from manilong_ms.assets.colors import COLOR_NAMES, COLORS
+from manilong_ms.assets.colors import COLOR_NAMES, COLORS, PALETTE
 from manilong_ms.assets.cups import (
     CUP_HEIGHT,
     CUP_SLATS,
@@ -37,7 +37,6 @@ ABOVE_RIM = 0.05  # RLBench waypoints 0 and 5: about 4 cm above the rim
 LIFT_CLEARANCE = 0.03  # a carried cup's base passes this far above the highest rim
 RELEASE_DROP = 0.015  # a cup is released this far above where it nests
 FINGER_REACH = 0.10  # the open outer finger's far face from the cup axis when pinching the rim
-PALETTE = torch.tensor([rgb for _, rgb in COLORS])
 
 
 class CupStackingEnv(ManiLongEnv):

@@ -6,11 +6,9 @@ from __future__ import annotations
 import torch
 
 from manilong_ms.agents.planner import Box
-from manilong_ms.assets.colors import COLOR_NAMES, COLORS
+from manilong_ms.assets.colors import COLOR_NAMES, COLORS, PALETTE
 from manilong_ms.assets.primitives import build_cube, set_color
 from manilong_ms.tasks.base import ManiLongEnv, np_pose
-
-PALETTE = torch.tensor([rgb for _, rgb in COLORS])
 
 
 class TargetCubesEnv(ManiLongEnv):

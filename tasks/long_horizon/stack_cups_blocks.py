@@ -9,9 +9,10 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
+from manilong_ms.assets.colors import PALETTE
 from manilong_ms.assets.primitives import build_cube, set_color
 from manilong_ms.tasks.base import np_pose
-from manilong_ms.tasks.cup_stacking import PALETTE, SPAWN_HIGH, SPAWN_LOW, CupStackingEnv, nest_cups
+from manilong_ms.tasks.cup_stacking import SPAWN_HIGH, SPAWN_LOW, CupStackingEnv, nest_cups
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import sample_separated_xy, yaw_quat
 

@@ -9,7 +9,7 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
-from manilong_ms.assets.colors import COLOR_NAMES, COLORS
+from manilong_ms.assets.colors import COLOR_NAMES, COLORS, PALETTE
 from manilong_ms.assets.jar import (
     JAR_HEIGHT,
     JAR_RADIUS,
@@ -84,12 +84,11 @@ class CloseJarEnv(ManiLongEnv):
         self.lid.set_pose(Pose.create_from_pq(lid_p, torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(b, -1)))
         self.lid.set_linear_velocity(torch.zeros(b, 3))
         self.lid.set_angular_velocity(torch.zeros(b, 3))
-        palette = torch.tensor([rgb for _, rgb in COLORS])
         target = self.variation[env_idx]
         other = (target + torch.randint(1, len(COLORS), (b,))) % len(COLORS)
         is_target = torch.stack([target % NUM_JARS == k for k in range(NUM_JARS)], -1)
         for k, jar in enumerate(self.jars):
-            set_color(jar, env_idx, palette[torch.where(is_target[:, k], target, other)])
+            set_color(jar, env_idx, PALETTE[torch.where(is_target[:, k], target, other)])
 
     def target_jar_pose(self) -> Pose:
         """The pose of every env's target jar."""

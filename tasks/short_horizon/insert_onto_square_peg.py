@@ -11,7 +11,7 @@ from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
-from manilong_ms.assets.colors import COLOR_NAMES, COLORS
+from manilong_ms.assets.colors import COLOR_NAMES, COLORS, PALETTE
 from manilong_ms.assets.primitives import set_color
 from manilong_ms.assets.square_peg import (
     BASE_CENTER,
@@ -123,9 +123,8 @@ class InsertOntoSquarePegEnv(ManiLongEnv):
         scores = torch.rand(b, len(COLORS))
         scores[torch.arange(b), variation] = 2.0  # sorted last: the first two are distinct other colours
         colors = torch.cat([variation[:, None], scores.argsort(-1)[:, : NUM_PEGS - 1]], -1)
-        palette = torch.tensor([rgb for _, rgb in COLORS])
         for k, peg in enumerate(self.pegs):
-            set_color(peg, env_idx, palette[colors[:, k]])
+            set_color(peg, env_idx, PALETTE[colors[:, k]])
 
     @property
     def pegs(self) -> list[Actor]:

@@ -10,7 +10,7 @@ from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
-from manilong_ms.assets.colors import COLOR_NAMES, COLORS
+from manilong_ms.assets.colors import COLOR_NAMES, COLORS, PALETTE
 from manilong_ms.assets.lamp import (
     BULB_GLASS_RADIUS,
     BULB_GLASS_Z,
@@ -117,11 +117,10 @@ class LightBulbInEnv(ManiLongEnv):
             bulb.set_pose(Pose.create_from_pq(bulb_p, yaw_quat(yaw[:, NUM_HOLDERS + k])))
             bulb.set_linear_velocity(torch.zeros(b, 3))
             bulb.set_angular_velocity(torch.zeros(b, 3))
-        palette = torch.tensor([rgb for _, rgb in COLORS])
         target = self.variation[env_idx]
         other = (target + torch.randint(1, len(COLORS), (b,))) % len(COLORS)
         for k, holder in enumerate(self.holders):
-            set_color(holder, env_idx, palette[torch.where(target % NUM_HOLDERS == k, target, other)])
+            set_color(holder, env_idx, PALETTE[torch.where(target % NUM_HOLDERS == k, target, other)])
 
     def target_bulb(self) -> torch.Tensor:
         """The index of every env's target bulb (and holder), (num_envs,)."""
