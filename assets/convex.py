@@ -20,6 +20,7 @@ import trimesh
 from manilong_ms.cache import cache_dir
 
 COACD_VERSION = 1  # bump when the decomposition settings below change
+coacd.set_log_level("error")  # its per-iteration progress lines would drown a run's own output
 
 
 def _key(name: str, params: dict) -> str:
