@@ -1,0 +1,235 @@
+"""ManiLong-RemoveTwoCups-v1: take two mugs off the mug tree and put each on its spot on the table (RLBench's
+``remove_cups``, variation 1)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.utils.structs.pose import Pose
+
+from manilong_ms.agents.planner import Box
+from manilong_ms.assets.mug_tree import (
+    BASE_HEIGHT,
+    BASE_RADIUS,
+    MUG_HEIGHT,
+    MUG_RADIUS,
+    MUG_WALL,
+    POLE_HEIGHT,
+    POLE_RADIUS,
+    SPOKE_LENGTH,
+    SPOKE_RADIUS,
+    build_mug,
+    build_mug_tree,
+    hanging_pose,
+    mug_sample_points,
+    spoke_pose,
+)
+from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
+from manilong_ms.tasks.registry import register_solver, register_task
+from manilong_ms.tasks.skills import approach_and_grasp, carry, release_and_retreat, side_grasp_quat
+
+NUM_MUGS, NUM_REMOVED = 4, 2
+TREE_XY = (0.03, -0.151)  # RLBench's, relative to the task base
+TREE_XY_RANGE = (0.03, 0.03)  # half widths of the uniform shift of the whole layout
+SPOTS = ((0.085, 0.269), (0.008, 0.208))  # RLBench's table detectors 0 and 1 (the base frame)
+SPOT_HALF = (0.025, 0.025, 0.005)  # RLBench's: 5 x 5 x 1 cm boxes at table level
+SPOT_COLOR = (0.9, 0.9, 0.9)
+GRASP_DEPTH = 0.015  # the TCP this far in from the rim: the finger pads (19 mm) close on the top of the wall
+PRE_GRASP = 0.08  # the approach and the retreat along the hand's axis
+SLIDE_OFF = 0.09  # out along the spoke: the handle clears the spoke's tip
+UNLOAD = 0.01  # the held mug is first raised this far off the spoke
+PLACE_DROP = 0.01  # a mug is released with its base this far over the table
+ABOVE_SPOT = 0.12  # the mug's base this high over its spot before it is lowered
+
+
+def build_spot_marker(scene, name: str):
+    """A table spot as RLBench has it, a detector without collision; drawn as a 1 mm plate on the table (the
+    point clouds leave out anything lower than 5 mm, as they leave out the table)."""
+    builder = scene.create_actor_builder()
+    material = sapien.render.RenderMaterial(base_color=[*SPOT_COLOR, 1.0])
+    builder.add_box_visual(sapien.Pose(p=[0.0, 0.0, 0.0005]), [SPOT_HALF[0], SPOT_HALF[1], 0.0005], material=material)
+    builder.initial_pose = sapien.Pose()
+    return builder.build_kinematic(name=name)
+
+
+def rim_grasp() -> sapien.Pose:
+    """The TCP's pose in the mug frame pinching the rim opposite the handle, the hand along the mug's axis (into
+    its mouth), the fingers closing radially across the wall."""
+    r = MUG_RADIUS - MUG_WALL / 2
+    q = side_grasp_quat(np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
+    return sapien.Pose(p=[-r, 0.0, MUG_HEIGHT - GRASP_DEPTH], q=q)
+
+
+@register_task("ManiLong-RemoveTwoCups-v1", max_episode_steps=1200)
+class RemoveTwoCupsEnv(ManiLongEnv):
+    """
+    **Task Description:**
+    RLBench's ``remove_cups`` with two mugs to remove (variation 1): four mugs hang by their handles from the four
+    spokes of a mug tree (a spoke really threads each handle's 2.5 x 3.4 cm opening). Take mugs 0 and 1 off
+    their spokes and put each on its spot on the table (6 physical interactions: 2 x pre-contact, grasp,
+    post-contact). A mug hangs as it comes to rest on its spoke (``assets/mug_tree.hanging_pose``, settled once
+    in simulation): its axis 67 deg from vertical, handle up; RLBench's 1.25 kg mesh hangs at about 54 deg.
+
+    **Randomizations:**
+    - the whole layout (tree and spots, RLBench's relative positions) shifted uniformly by up to 3 cm in x and y;
+      RLBench fixes the base's yaw, and so does this task.
+
+    **Success Conditions:**
+    - mug i (i = 0, 1) overlaps table spot i, a 5 x 5 x 1 cm box at table level (RLBench's detectors), tested
+      with points on the mug's base, wall and handle, and
+    - no mug is grasped.
+    """
+
+    level = "LH-1"
+    num_interactions = 6
+    variation_names = ("two_mugs",)
+
+    def _load_task(self, options: dict):
+        self.tree = build_mug_tree(self.scene, "mug_tree")
+        self.mugs = [build_mug(self.scene, f"mug{k}") for k in range(NUM_MUGS)]
+        self.spots = [build_spot_marker(self.scene, f"spot{k}") for k in range(NUM_REMOVED)]
+        self.mug_points = torch.tensor(mug_sample_points(), dtype=torch.float32, device=self.device)
+        self.hanging = hanging_pose()
+
+    def _initialize_task(self, env_idx: torch.Tensor, options: dict):
+        b = len(env_idx)
+        shift = (2 * torch.rand(b, 2) - 1) * torch.tensor(TREE_XY_RANGE)
+        z = torch.zeros(b, 1)
+        upright = torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(b, -1)
+        tree = torch.tensor(TREE_XY) + shift
+        self.tree.set_pose(Pose.create_from_pq(torch.cat([tree, z], -1), upright))
+        for k, spot in enumerate(self.spots):
+            spot.set_pose(Pose.create_from_pq(torch.cat([torch.tensor(SPOTS[k]) + shift, z], -1), upright))
+        for k, mug in enumerate(self.mugs):
+            local = spoke_pose(k) * self.hanging
+            p = torch.cat([tree, z], -1) + torch.tensor(local.p, dtype=torch.float32)
+            mug.set_pose(Pose.create_from_pq(p, torch.tensor(local.q, dtype=torch.float32).expand(b, -1)))
+            mug.set_linear_velocity(torch.zeros(b, 3))
+            mug.set_angular_velocity(torch.zeros(b, 3))
+
+    # ------------------------------------------------------------------ success
+    def mugs_on_spots(self) -> torch.Tensor:
+        """(num_envs, NUM_REMOVED): whether mug i overlaps spot i."""
+        half = torch.tensor(SPOT_HALF, device=self.device)
+        on = []
+        for mug, spot in zip(self.mugs[:NUM_REMOVED], self.spots, strict=True):
+            local = points_in_frame(spot.pose, points_to_world(mug.pose, self.mug_points))
+            local[..., 2] -= SPOT_HALF[2]
+            on.append((local.abs() <= half).all(-1).any(-1))
+        return torch.stack(on, -1)
+
+    def evaluate(self):
+        on = self.mugs_on_spots()
+        both = on.all(-1)
+        grasped = torch.zeros_like(both)
+        if bool(both.any()):  # contact queries are costly: only when they can matter
+            grasped = self.agent.grasped(self.mugs).any(-1)
+        return dict(success=both & ~grasped, num_removed=on.sum(-1))
+
+    def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """3 per mug on its spot and not held, plus, for the next one (mug 0, then mug 1): 0 before it is grasped
+        (distance: the TCP to its rim grasp), 1 held (its base to its spot), 2 held less than 3 cm over its spot;
+        6 success (0), 5 at most otherwise."""
+        held = self.agent.grasped(self.mugs[:NUM_REMOVED])
+        on = self.mugs_on_spots()
+        placed = on & ~held
+        success = on.all(-1) & ~self.agent.grasped(self.mugs).any(-1)
+        n = placed.sum(-1)
+        nxt = (~placed).to(torch.uint8).argmax(-1)  # the first mug not yet placed
+        rows = torch.arange(self.num_envs, device=self.device)
+        base = torch.stack([m.pose.p for m in self.mugs[:NUM_REMOVED]], 1)[rows, nxt]
+        spot = torch.stack([s.pose.p for s in self.spots], 1)[rows, nxt]
+        grip = torch.tensor(rim_grasp().p[None], dtype=torch.float32, device=self.device)
+        grasp_p = torch.stack([points_to_world(m.pose, grip)[:, 0] for m in self.mugs[:NUM_REMOVED]], 1)[rows, nxt]
+        carrying = held[rows, nxt]
+        to_spot = torch.linalg.norm(base - spot, dim=-1)
+        close = carrying & (to_spot < 0.03)
+        stage = 3 * n + torch.where(carrying, torch.where(close, 2, 1), 0)
+        distance = torch.where(carrying, to_spot, torch.linalg.norm(self.agent.tcp.pose.p - grasp_p, dim=-1))
+        return torch.where(success, 6.0, stage.clamp(max=5).float()), torch.where(success, 0.0, distance)
+
+    def near_misses(self) -> list[NearMiss]:
+        """Mugs 0 and 1 upright on their spots (True); only mug 0 on its spot; mugs 0 and 1 on each other's spots;
+        mug 1 upright 2 cm beyond its spot's edge; mug 1 held 3 cm over its spot (False)."""
+
+        def put(placed: dict[int, tuple[int, float, float]]):
+            """Each mug k of ``placed`` (k: (spot, dx, z)) of env 0 upright on that spot, ``dx`` off its centre in x,
+            its base ``z`` over the table."""
+
+            def edit(env: RemoveTwoCupsEnv) -> None:
+                for k, (spot, dx, z) in placed.items():
+                    x, y, _ = env.spots[spot].pose.p[0].tolist()
+                    raw = env.mugs[k].pose.raw_pose.clone()
+                    raw[0] = torch.tensor([x + dx, y, z, 1.0, 0.0, 0.0, 0.0])
+                    env.mugs[k].set_pose(Pose.create(raw))
+
+            return edit
+
+        beyond = SPOT_HALF[0] + MUG_RADIUS + 0.02
+        return [
+            NearMiss("mugs_0_and_1_on_their_spots", put({0: (0, 0.0, 0.0), 1: (1, 0.0, 0.0)}), True),
+            NearMiss("only_mug_0_on_its_spot", put({0: (0, 0.0, 0.0)}), False),
+            NearMiss("mugs_0_and_1_on_each_others_spots", put({0: (1, 0.0, 0.0), 1: (0, 0.0, 0.0)}), False),
+            NearMiss("mug_1_2cm_beyond_its_spot", put({0: (0, 0.0, 0.0), 1: (1, beyond, 0.0)}), False),
+            NearMiss("mug_1_3cm_over_its_spot", put({0: (0, 0.0, 0.0), 1: (1, 0.0, 0.03)}), False),
+        ]
+
+    # ---------------------------------------------------------------- planning
+    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
+        tree = np_pose(self.tree, env_index)
+        boxes = [
+            Box(
+                "mug_tree_base",
+                (BASE_RADIUS, BASE_RADIUS, BASE_HEIGHT / 2),
+                tree * sapien.Pose(p=[0, 0, BASE_HEIGHT / 2]),
+            ),
+            Box(
+                "mug_tree_pole",
+                (POLE_RADIUS, POLE_RADIUS, POLE_HEIGHT / 2),
+                tree * sapien.Pose(p=[0, 0, POLE_HEIGHT / 2]),
+            ),
+        ]
+        spoke_half = (SPOKE_LENGTH / 2, SPOKE_RADIUS, SPOKE_RADIUS)
+        boxes += [Box(f"mug_tree_spoke{k}", spoke_half, tree * spoke_pose(k)) for k in range(NUM_MUGS)]
+        half = (MUG_RADIUS, MUG_RADIUS, MUG_HEIGHT / 2)
+        for mug in self.mugs:
+            boxes.append(Box(mug.name, half, np_pose(mug, env_index) * sapien.Pose(p=[0.0, 0.0, MUG_HEIGHT / 2])))
+        return super().planning_obstacles(env_index) + boxes
+
+    def task_state(self) -> dict:
+        return dict(
+            mugs=[np_pose(m) for m in self.mugs],
+            spots=[np_pose(s) for s in self.spots],
+            spokes=[np_pose(self.tree) * spoke_pose(k) for k in range(NUM_MUGS)],
+        )
+
+
+@register_solver("ManiLong-RemoveTwoCups-v1")
+def solve_remove_two_cups(env: RemoveTwoCupsEnv, ex) -> None:
+    """RLBench's six waypoints per mug, mug 0 then mug 1: to the pre-grasp along the mug's axis, onto its rim
+    (opposite the handle) and close; raise it off the spoke and slide it out along the spoke past its tip; carry
+    it upright over its spot (the hand top-down), lower it, open and retreat upwards."""
+    grasp = rim_grasp()
+    for k in range(NUM_REMOVED):
+        state = env.task_state()
+        mug, spoke, spot = state["mugs"][k], state["spokes"][k], state["spots"][k]
+        at = mug * grasp
+        axis = at.to_transformation_matrix()[:3, 2]
+        approach_and_grasp(ex, at, sapien.Pose(at.p - PRE_GRASP * axis, at.q), f"mug{k}")
+        out = spoke.to_transformation_matrix()[:3, 0]
+        here = np_pose(env.agent.tcp)
+        raised = sapien.Pose(here.p + [0.0, 0.0, UNLOAD], here.q)
+        ex.move(raised, linear=True, collision=False, label=f"unload_mug{k}")
+        ex.move(sapien.Pose(raised.p + SLIDE_OFF * out, here.q), linear=True, collision=False, label=f"slide_mug{k}")
+        goals = []
+        for turn in np.arange(8) * math.pi / 4:
+            place = sapien.Pose(p=[*spot.p[:2], PLACE_DROP], q=[math.cos(turn / 2), 0.0, 0.0, math.sin(turn / 2)])
+            goals.append(place * grasp)
+        above = [sapien.Pose(g.p + [0.0, 0.0, ABOVE_SPOT], g.q) for g in goals]
+        carry(ex, env.mugs[k], above, f"spot{k}")
+        tcp = np_pose(env.agent.tcp)
+        ex.move(sapien.Pose(tcp.p - [0.0, 0.0, ABOVE_SPOT], tcp.q), linear=True, collision=False, label=f"lower_mug{k}")
+        release_and_retreat(ex, [0.0, 0.0, ABOVE_SPOT], f"mug{k}")
