@@ -49,9 +49,10 @@ PLACE_X = 0.05  # the objects go down side by side, this far either way along th
 RELEASE_DROP = 0.025
 """an object's lowest point this far over the small tray's floor when it is released: as far as the objects'
 heights differ, so that a placement carried over from another object's never presses one into the floor"""
-GRASP_DEPTH = 0.01
-"""the TCP this far below an object's top (its origin): the fingertips, 1.1 cm below the TCP, stay 4 mm over the
-floor under the shortest object (2.5 cm)"""
+GRASP_DEPTH = 0.0125
+"""the TCP this far below an object's top (its origin): the fingertips, 1.1 cm below the TCP, stay 1.5 mm over the
+floor under the shortest object (2.5 cm); the pads close on the object's middle, where a pebble resting on its
+broadest face is widest (1 cm below the top, 4 of 100 seeds slipped off the sloped top)"""
 
 
 @register_task("ManiLong-EmptyContainer-v1", max_episode_steps=1200)
@@ -259,7 +260,7 @@ class EmptyContainerEnv(ManiLongEnv):
 
 @register_solver("ManiLong-EmptyContainer-v1")
 def solve_empty_container(env: EmptyContainerEnv, ex) -> None:
-    """RLBench's four waypoints per object: onto the object (top-down, across its narrowest side: its x, 1 cm
+    """RLBench's four waypoints per object: onto the object (top-down, across its narrowest side: its x, 1.25 cm
     below its top), close, lift to 0.194 m, over the target tray and open; here each object is lowered into its
     half of the tray (its lowest point 2.5 cm over the floor, its long side along the tray's) before the hand
     opens, instead of dropped from the waypoint's height."""
