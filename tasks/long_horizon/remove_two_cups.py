@@ -10,37 +10,18 @@ import sapien
 import torch
 from mani_skill.utils.structs.pose import Pose
 
-from manilong_ms.agents.planner import Box
-from manilong_ms.assets.mug_tree import (
-    BASE_HEIGHT,
-    BASE_RADIUS,
-    MUG_HEIGHT,
-    MUG_RADIUS,
-    MUG_WALL,
-    POLE_HEIGHT,
-    POLE_RADIUS,
-    SPOKE_LENGTH,
-    SPOKE_RADIUS,
-    build_mug,
-    build_mug_tree,
-    hanging_pose,
-    mug_sample_points,
-    spoke_pose,
-)
-from manilong_ms.tasks.base import ManiLongEnv, NearMiss, np_pose, points_in_frame, points_to_world
+from manilong_ms.assets.mug_tree import MUG_RADIUS, mug_sample_points
+from manilong_ms.tasks.base import NearMiss, np_pose, points_in_frame, points_to_world
+from manilong_ms.tasks.mug_tree_scene import PRE_GRASP, SLIDE_OFF, UNLOAD, MugTreeEnv, rim_grasp
 from manilong_ms.tasks.registry import register_solver, register_task
-from manilong_ms.tasks.skills import approach_and_grasp, carry, release_and_retreat, side_grasp_quat
+from manilong_ms.tasks.skills import approach_and_grasp, carry, pull_along, release_and_retreat
 
-NUM_MUGS, NUM_REMOVED = 4, 2
+NUM_REMOVED = 2
 TREE_XY = (0.03, -0.151)  # RLBench's, relative to the task base
 TREE_XY_RANGE = (0.03, 0.03)  # half widths of the uniform shift of the whole layout
 SPOTS = ((0.085, 0.269), (0.008, 0.208))  # RLBench's table detectors 0 and 1 (the base frame)
 SPOT_HALF = (0.025, 0.025, 0.005)  # RLBench's: 5 x 5 x 1 cm boxes at table level
 SPOT_COLOR = (0.9, 0.9, 0.9)
-GRASP_DEPTH = 0.015  # the TCP this far in from the rim: the finger pads (19 mm) close on the top of the wall
-PRE_GRASP = 0.08  # the approach and the retreat along the hand's axis
-SLIDE_OFF = 0.09  # out along the spoke: the handle clears the spoke's tip
-UNLOAD = 0.01  # the held mug is first raised this far off the spoke
 PLACE_DROP = 0.01  # a mug is released with its base this far over the table
 ABOVE_SPOT = 0.12  # the mug's base this high over its spot before it is lowered
 
@@ -55,16 +36,8 @@ def build_spot_marker(scene, name: str):
     return builder.build_kinematic(name=name)
 
 
-def rim_grasp() -> sapien.Pose:
-    """The TCP's pose in the mug frame pinching the rim opposite the handle, the hand along the mug's axis (into
-    its mouth), the fingers closing radially across the wall."""
-    r = MUG_RADIUS - MUG_WALL / 2
-    q = side_grasp_quat(np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
-    return sapien.Pose(p=[-r, 0.0, MUG_HEIGHT - GRASP_DEPTH], q=q)
-
-
 @register_task("ManiLong-RemoveTwoCups-v1", max_episode_steps=1200)
-class RemoveTwoCupsEnv(ManiLongEnv):
+class RemoveTwoCupsEnv(MugTreeEnv):
     """
     **Task Description:**
     RLBench's ``remove_cups`` with two mugs to remove (variation 1): four mugs hang by their handles from the four
@@ -83,16 +56,12 @@ class RemoveTwoCupsEnv(ManiLongEnv):
     - no mug is grasped.
     """
 
-    level = "LH-1"
-    num_interactions = 6
     variation_names = ("two_mugs",)
 
     def _load_task(self, options: dict):
-        self.tree = build_mug_tree(self.scene, "mug_tree")
-        self.mugs = [build_mug(self.scene, f"mug{k}") for k in range(NUM_MUGS)]
+        self._load_mug_tree()
         self.spots = [build_spot_marker(self.scene, f"spot{k}") for k in range(NUM_REMOVED)]
         self.mug_points = torch.tensor(mug_sample_points(), dtype=torch.float32, device=self.device)
-        self.hanging = hanging_pose()
 
     def _initialize_task(self, env_idx: torch.Tensor, options: dict):
         b = len(env_idx)
@@ -104,11 +73,7 @@ class RemoveTwoCupsEnv(ManiLongEnv):
         for k, spot in enumerate(self.spots):
             spot.set_pose(Pose.create_from_pq(torch.cat([torch.tensor(SPOTS[k]) + shift, z], -1), upright))
         for k, mug in enumerate(self.mugs):
-            local = spoke_pose(k) * self.hanging
-            p = torch.cat([tree, z], -1) + torch.tensor(local.p, dtype=torch.float32)
-            mug.set_pose(Pose.create_from_pq(p, torch.tensor(local.q, dtype=torch.float32).expand(b, -1)))
-            mug.set_linear_velocity(torch.zeros(b, 3))
-            mug.set_angular_velocity(torch.zeros(b, 3))
+            self._hang(mug, k, torch.cat([tree, z], -1), upright)
 
     # ------------------------------------------------------------------ success
     def mugs_on_spots(self) -> torch.Tensor:
@@ -178,32 +143,11 @@ class RemoveTwoCupsEnv(ManiLongEnv):
         ]
 
     # ---------------------------------------------------------------- planning
-    def planning_obstacles(self, env_index: int = 0) -> list[Box]:
-        tree = np_pose(self.tree, env_index)
-        boxes = [
-            Box(
-                "mug_tree_base",
-                (BASE_RADIUS, BASE_RADIUS, BASE_HEIGHT / 2),
-                tree * sapien.Pose(p=[0, 0, BASE_HEIGHT / 2]),
-            ),
-            Box(
-                "mug_tree_pole",
-                (POLE_RADIUS, POLE_RADIUS, POLE_HEIGHT / 2),
-                tree * sapien.Pose(p=[0, 0, POLE_HEIGHT / 2]),
-            ),
-        ]
-        spoke_half = (SPOKE_LENGTH / 2, SPOKE_RADIUS, SPOKE_RADIUS)
-        boxes += [Box(f"mug_tree_spoke{k}", spoke_half, tree * spoke_pose(k)) for k in range(NUM_MUGS)]
-        half = (MUG_RADIUS, MUG_RADIUS, MUG_HEIGHT / 2)
-        for mug in self.mugs:
-            boxes.append(Box(mug.name, half, np_pose(mug, env_index) * sapien.Pose(p=[0.0, 0.0, MUG_HEIGHT / 2])))
-        return super().planning_obstacles(env_index) + boxes
-
     def task_state(self) -> dict:
         return dict(
             mugs=[np_pose(m) for m in self.mugs],
             spots=[np_pose(s) for s in self.spots],
-            spokes=[np_pose(self.tree) * spoke_pose(k) for k in range(NUM_MUGS)],
+            spokes=self.spokes(),
         )
 
 
@@ -219,11 +163,8 @@ def solve_remove_two_cups(env: RemoveTwoCupsEnv, ex) -> None:
         at = mug * grasp
         axis = at.to_transformation_matrix()[:3, 2]
         approach_and_grasp(ex, at, sapien.Pose(at.p - PRE_GRASP * axis, at.q), f"mug{k}")
-        out = spoke.to_transformation_matrix()[:3, 0]
-        here = np_pose(env.agent.tcp)
-        raised = sapien.Pose(here.p + [0.0, 0.0, UNLOAD], here.q)
-        ex.move(raised, linear=True, collision=False, label=f"unload_mug{k}")
-        ex.move(sapien.Pose(raised.p + SLIDE_OFF * out, here.q), linear=True, collision=False, label=f"slide_mug{k}")
+        pull_along(ex, [0.0, 0.0, 1.0], UNLOAD, f"mug{k}_off_spoke{k}")
+        pull_along(ex, spoke.to_transformation_matrix()[:3, 0], SLIDE_OFF, f"mug{k}_along_spoke{k}")
         goals = []
         for turn in np.arange(8) * math.pi / 4:
             place = sapien.Pose(p=[*spot.p[:2], PLACE_DROP], q=[math.cos(turn / 2), 0.0, 0.0, math.sin(turn / 2)])
