@@ -9,6 +9,7 @@ import math
 import numpy as np
 import sapien
 import torch
+from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_invert, quaternion_multiply
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
@@ -33,7 +34,7 @@ from manilong_ms.assets.mug_tree import (
     hanging_pose,
     spoke_pose,
 )
-from manilong_ms.tasks.base import ManiLongEnv, np_pose, points_in_frame, points_to_world
+from manilong_ms.tasks.base import ManiLongEnv, np_pose
 from manilong_ms.tasks.skills import side_grasp_quat
 
 NUM_MUGS = 4
@@ -67,6 +68,8 @@ class MugTreeEnv(ManiLongEnv):
         self.tree = build_mug_tree(self.scene, "mug_tree")
         self.mugs = [build_mug(self.scene, f"mug{k}") for k in range(NUM_MUGS)]
         self.hanging = hanging_pose()
+        local = [[*spoke_pose(k).p, *spoke_pose(k).q] for k in range(NUM_SPOKES)]
+        self.spoke_local = torch.tensor(local, dtype=torch.float32, device=self.device)  # (NUM_SPOKES, 7)
 
     def _hang(self, mug: Actor, spoke: int, tree_p: torch.Tensor, tree_q: torch.Tensor) -> None:
         """Hangs ``mug`` at rest on ``spoke`` of trees at ``tree_p`` (b, 3), turned by ``tree_q`` (b, 4)."""
@@ -81,32 +84,33 @@ class MugTreeEnv(ManiLongEnv):
         mug.set_linear_velocity(torch.zeros(b, 3))
         mug.set_angular_velocity(torch.zeros(b, 3))
 
-    def spoke_frames(self) -> list[Pose]:
-        """Every env's spoke frames in the world, one batched pose per spoke."""
-        frames = []
-        for k in range(NUM_SPOKES):
-            local = spoke_pose(k)
-            p = torch.tensor(local.p, dtype=torch.float32, device=self.device)[None]
-            q = torch.tensor(local.q, dtype=torch.float32, device=self.device)[None]
-            frames.append(self.tree.pose * Pose.create_from_pq(p, q))
-        return frames
+    def spoke_frames(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every env's spoke frames in the world: positions (num_envs, NUM_SPOKES, 3) and wxyz quaternions
+        (num_envs, NUM_SPOKES, 4), in one batched product (``evaluate`` reads them every step)."""
+        tree = self.tree.pose
+        q = tree.q[:, None].expand(-1, NUM_SPOKES, -1)
+        p = tree.p[:, None] + quaternion_apply(q, self.spoke_local[:, :3].expand(len(q), -1, -1))
+        return p, quaternion_multiply(q, self.spoke_local[:, 3:].expand(len(q), -1, -1))
 
-    def threaded(self, mug: Actor) -> torch.Tensor:
-        """(num_envs, NUM_SPOKES): whether each spoke threads ``mug``'s handle: the spoke's axis, between its ends,
-        crosses the handle's plane inside the opening between the handle's bars and the wall."""
-        ends = torch.tensor([[-SPOKE_LENGTH / 2, 0.0, 0.0], [SPOKE_LENGTH / 2, 0.0, 0.0]], device=self.device)
+    def threaded(self, mugs: list[Actor]) -> torch.Tensor:
+        """(num_envs, len(mugs), NUM_SPOKES): whether each spoke threads each mug's handle: the spoke's axis,
+        between its ends, crosses the handle's plane inside the opening between the handle's bars and the wall."""
+        p, q = self.spoke_frames()
+        axis = quaternion_apply(q, torch.tensor([SPOKE_LENGTH / 2, 0.0, 0.0], device=self.device).expand_as(p))
+        mug_p = torch.stack([m.pose.p for m in mugs], 1)[:, :, None]  # (n, m, 1, 3)
+        into_mug = quaternion_invert(torch.stack([m.pose.q for m in mugs], 1))[:, :, None].expand(
+            -1, -1, NUM_SPOKES, -1
+        )
+        a = quaternion_apply(into_mug, (p - axis)[:, None] - mug_p)  # the spokes' ends in each mug's frame
+        b = quaternion_apply(into_mug, (p + axis)[:, None] - mug_p)
+        crosses = a[..., 1] * b[..., 1] <= 0
+        t = a[..., 1] / (a[..., 1] - b[..., 1]).masked_fill(~crosses, 1.0)
+        c = a + t[..., None] * (b - a)
         center = torch.tensor(HANDLE_OPENING_CENTER, device=self.device)
-        out = []
-        for spoke in self.spoke_frames():
-            a, b = points_in_frame(mug.pose, points_to_world(spoke, ends)).unbind(1)
-            crosses = a[:, 1] * b[:, 1] <= 0
-            t = a[:, 1] / (a[:, 1] - b[:, 1]).masked_fill(~crosses, 1.0)
-            c = a + t[:, None] * (b - a)
-            inside = ((c[:, 0] - center[0]).abs() < HANDLE_OPENING[0] / 2) & (
-                (c[:, 2] - center[2]).abs() < HANDLE_OPENING[1] / 2
-            )
-            out.append(crosses & inside)
-        return torch.stack(out, -1)
+        inside = ((c[..., 0] - center[0]).abs() < HANDLE_OPENING[0] / 2) & (
+            (c[..., 2] - center[2]).abs() < HANDLE_OPENING[1] / 2
+        )
+        return crosses & inside
 
     def tree_boxes(self, env_index: int = 0) -> list[Box]:
         """The tree's planning boxes: base, pole and spokes."""

@@ -41,7 +41,7 @@ def test_layout_ranges_and_the_distractor_hung_on_spoke_3(env):
         xy = torch.stack([m.pose.p[0, :2] for m in u.mugs[:3]])
         assert (xy >= torch.tensor(MUG_LOW) - 1e-6).all() and (xy <= torch.tensor(MUG_HIGH) + 1e-6).all()
         assert torch.pdist(xy).min() >= MUG_MIN_DIST - 1e-6
-        threaded = torch.stack([u.threaded(m)[0] for m in u.mugs])
+        threaded = u.threaded(u.mugs)[0]
         assert threaded.tolist() == [[False] * 4] * 3 + [[False, False, False, True]], f"seed {seed}"
 
 
@@ -56,7 +56,8 @@ def test_a_mug_let_go_over_its_hanging_place_hangs_threaded_and_succeeds_with_an
         raw[0] = torch.tensor([*(pose.p + [0.0, 0.0, UNLOAD]), *pose.q])
         u.mugs[k].set_pose(Pose.create(raw))
     info = hold_still(env, 40)
-    assert u.threaded(u.mugs[0])[0, 0] and u.threaded(u.mugs[1])[0, 1]
+    threaded = u.threaded(u.mugs[:2])[0]
+    assert threaded[0, 0] and threaded[1, 1]
     assert bool(info["success"][0])
 
 
@@ -69,5 +70,5 @@ def test_a_mug_resting_against_a_spoke_from_outside_is_not_threaded(env):
     raw = u.mugs[0].pose.raw_pose.clone()
     raw[0] = torch.tensor([*pose.p, *pose.q])
     u.mugs[0].set_pose(Pose.create(raw))
-    assert not u.threaded(u.mugs[0])[0].any()
+    assert not u.threaded([u.mugs[0]])[0].any()
     assert math.isfinite(float(u.stage_progress()[1][0]))

@@ -82,7 +82,7 @@ class PlaceTwoCupsEnv(MugTreeEnv):
     # ------------------------------------------------------------------ success
     def hung(self) -> torch.Tensor:
         """(num_envs, NUM_ON_TABLE): whether each of mugs 0-2 hangs on one of spokes 0-2."""
-        return torch.stack([self.threaded(m)[:, :FREE_SPOKES].any(-1) for m in self.mugs[:NUM_ON_TABLE]], -1)
+        return self.threaded(self.mugs[:NUM_ON_TABLE])[..., :FREE_SPOKES].any(-1)
 
     def evaluate(self):
         hung = self.hung()
@@ -110,7 +110,7 @@ class PlaceTwoCupsEnv(MugTreeEnv):
         handles = torch.stack([points_to_world(m.pose, opening)[:, 0] for m in self.mugs[:NUM_ON_TABLE]], 1)[
             rows, carried
         ]
-        centers = torch.stack([f.p for f in self.spoke_frames()[:FREE_SPOKES]], 1)
+        centers = self.spoke_frames()[0][:, :FREE_SPOKES]
         to_spoke = torch.linalg.norm(centers - handles[:, None], dim=-1).min(-1).values
         carrying = held.any(-1)
         on_spoke = carrying & hung[rows, carried]
