@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 import trimesh
 
@@ -5,13 +6,14 @@ from manilong_ms.assets import convex
 
 
 def _u_shape():
-    """A concave U: a base plate and two walls, one watertight mesh."""
-    parts = [
-        trimesh.creation.box([0.10, 0.04, 0.01], trimesh.transformations.translation_matrix([0, 0, 0.005])),
-        trimesh.creation.box([0.01, 0.04, 0.06], trimesh.transformations.translation_matrix([-0.045, 0, 0.04])),
-        trimesh.creation.box([0.01, 0.04, 0.06], trimesh.transformations.translation_matrix([0.045, 0, 0.04])),
-    ]
-    return trimesh.util.concatenate(parts)
+    """A concave U (a base and two walls, 10 x 7 cm, 4 cm deep), one watertight extrusion: coacd splits it in about
+    2 s, where three overlapping boxes made it repair the mesh first (20-40 s)."""
+    outline = np.array(
+        [(-0.05, 0), (0.05, 0), (0.05, 0.01), (0.05, 0.07), (0.04, 0.07), (0.04, 0.01), (-0.04, 0.01), (-0.04, 0.07)]
+        + [(-0.05, 0.07), (-0.05, 0.01)]
+    )
+    triangles = np.array([(0, 1, 2), (0, 2, 5), (0, 5, 6), (0, 6, 9), (5, 2, 3), (5, 3, 4), (9, 6, 7), (9, 7, 8)])
+    return trimesh.creation.extrude_triangulation(outline, triangles, 0.04)
 
 
 @pytest.mark.slow
