@@ -108,25 +108,63 @@ def test_near_misses_read_as_declared(env):
     assert not wrong, "; ".join(wrong)
 
 
-@pytest.mark.slow
-def test_the_solver_solves_a_seed_and_reproduces_its_episode(env):
-    """The solver's rate over 100 seeds is an acceptance figure (``manilong solve --episodes 100``); here it solves
-    one fixed seed, twice, to the same end state (two episodes a task: the suite's budget grows with the tasks).
-    Each episode rebuilds the scene (``reconfigure``): PhysX CPU keeps contact caches across plain resets, after
-    which the settling at the end of a move can take a step more or less; from a rebuilt scene the episode is
-    the same to the bit, so any difference is a real source of non-determinism (an unseeded draw, say)."""
-    env.reset(seed=4)
-    planner = MotionPlanner.for_env(env)  # one planner for all episodes, as ``manilong solve`` and demos use it
+class _ActionRecorder(gym.Wrapper):
+    """Passes every step through and keeps its action."""
 
+    def __init__(self, env):
+        super().__init__(env)
+        self.actions = []
+
+    def step(self, action):
+        self.actions.append(action.clone())
+        return self.env.step(action)
+
+
+def _rebuild(env, seed: int) -> None:
+    """The resets ``run_solver`` makes with ``options=dict(reconfigure=True)``."""
+    env.unwrapped.reset(seed=seed, options=dict(reconfigure=True))
+    env.reset(seed=seed, options=dict(reconfigure=True))
+
+
+@pytest.mark.slow
+def test_the_solver_solves_a_seed_and_its_actions_replay_to_the_same_end(env):
+    """The solver's rate over 100 seeds is an acceptance figure (``manilong solve --episodes 100``); here it solves
+    one fixed seed, and the actions it sent, replayed from the scene rebuilt with that seed, reach the same end
+    state. Each episode rebuilds the scene (``reconfigure``): PhysX CPU keeps contact caches across plain resets,
+    after which the settling at the end of a move can take a step more or less; from a rebuilt scene the episode
+    is the same to the bit, so any difference is a real source of non-determinism (an unseeded draw in the
+    layout, say). The replay costs the episode's simulation, not its planning (the suite's budget grows with the
+    tasks); that the planner plans the same episode twice is checked once, below."""
+    env.reset(seed=4)
+    planner = MotionPlanner.for_env(env)
     start = _movable_coordinates(env)
-    first = run_solver(env, 4, options=dict(reconfigure=True), planner=planner)
+    recorder = _ActionRecorder(env)
+    first = run_solver(recorder, 4, options=dict(reconfigure=True), planner=planner)
+    assert first.success, first.failure
     a = _movable_coordinates(env)
-    again = run_solver(env, 4, options=dict(reconfigure=True), planner=planner)
-    b = _movable_coordinates(env)
-    assert first.success and again.success, (first.failure, again.failure)
-    assert first.steps == again.steps
-    torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+    _rebuild(env, 4)
+    for action in recorder.actions:
+        env.step(action)
+    assert int(env.unwrapped.elapsed_steps[0]) == first.steps
+    torch.testing.assert_close(a, _movable_coordinates(env), atol=1e-6, rtol=0)
     assert (a - start).abs().max() > 0.03
+
+
+@pytest.mark.slow
+def test_the_solver_plans_the_same_episode_twice():
+    """The planner's part of a solver's determinism, on one task whose solver plans free paths round obstacles:
+    two episodes of the same seed send the same actions."""
+    e = gym.make("ManiLong-StackBlocks-v1", obs_mode="none", control_mode="pd_joint_pos")
+    try:
+        planner = MotionPlanner.for_env(e)
+        runs = []
+        for _ in range(2):
+            recorder = _ActionRecorder(e)
+            assert run_solver(recorder, 4, options=dict(reconfigure=True), planner=planner).success
+            runs.append(torch.stack(recorder.actions))
+        torch.testing.assert_close(runs[0], runs[1], atol=0, rtol=0)
+    finally:
+        e.close()
 
 
 @pytest.mark.parametrize(
