@@ -32,6 +32,8 @@ MUG_LOW, MUG_HIGH = (-0.20, 0.08), (0.10, 0.30)
 """the mugs' region: RLBench's boundary (x -0.26..0.21, y 0.06..0.38) cut to the xArm7's reach"""
 MUG_MIN_DIST = 0.11  # RLBench 0.10; two handles 6.6 cm off their axes pointing at each other need 9.9 cm
 LIFT_Z = 0.25  # the mug's rim grasp is lifted to this height before the carry
+OVER_TREE_Z = 0.33
+"""the rim grasp's height over the spoke's tip, the mug still upright: its base 2 cm over the upper spokes' tips"""
 
 
 @register_task("ManiLong-PlaceTwoCups-v1", max_episode_steps=1200)
@@ -190,7 +192,7 @@ def solve_place_two_cups(env: PlaceTwoCupsEnv, ex) -> None:
         # low over the table, into the mugs still standing there (checked against them: a brush tips one over)
         held = (env.mugs[k].name,)
         here = np_pose(env.agent.tcp)
-        ex.move(sapien.Pose([*start_pose.p[:2], LIFT_Z], here.q), carried=held, label=f"over_spoke{k}")
+        ex.move(sapien.Pose([*start_pose.p[:2], OVER_TREE_Z], here.q), carried=held, label=f"over_spoke{k}")
         ex.move(start_pose, carried=held, label=f"above_spoke{k}_tip")
         pull_along(ex, -out, SLIDE_OFF, f"mug{k}_onto_spoke{k}")
         hand = np_pose(env.agent.tcp).to_transformation_matrix()[:3, 2]
