@@ -57,6 +57,7 @@ class RemoveTwoCupsEnv(MugTreeEnv):
     """
 
     variation_names = ("two_mugs",)
+    hidden_at_reset = ("spot0", "spot1")  # 1 mm plates: the point clouds leave out what is under 5 mm
 
     def _load_task(self, options: dict):
         self._load_mug_tree()
