@@ -320,6 +320,11 @@ class ManiLongEnv(BaseEnv):
         info.setdefault("fail", self.objects_fallen())
         return info
 
+    def unless_grasped(self, done: torch.Tensor, grasped: Callable[[], torch.Tensor]) -> torch.Tensor:
+        """``done`` (num_envs,) where nothing is held: ``grasped()`` (num_envs,), a contact query, is costly and is
+        asked only when some env is done."""
+        return done & ~grasped() if bool(done.any()) else done
+
     def objects_fallen(self) -> torch.Tensor:
         """Whether any dynamic object has fallen off the table, (num_envs,): irrecoverable for every task."""
         fallen = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)

@@ -96,10 +96,9 @@ class CupStackingEnv(ManiLongEnv):
     def evaluate(self):
         nested = self.cups_in_base()
         both = nested.all(-1)
-        grasped = torch.zeros_like(both)
-        if bool(both.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.cups).any(-1)
-        return dict(success=both & ~grasped, num_nested=nested.sum(-1))
+        return dict(
+            success=self.unless_grasped(both, lambda: self.agent.grasped(self.cups).any(-1)), num_nested=nested.sum(-1)
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """3 per cup (1 and 3) nested in cup 2 and not held, plus, for the next one: 0 before a cup off the stack

@@ -146,10 +146,9 @@ class BlockPyramidEnv(TargetCubesEnv):
     def evaluate(self):
         counts = self._in_layers().sum(1)
         built = (counts >= torch.tensor(LAYER_NEEDS, device=counts.device)).all(-1)
-        grasped = torch.zeros_like(built)
-        if bool(built.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.cubes).any(-1)
-        return dict(success=built & ~grasped, layer_counts=counts)
+        return dict(
+            success=self.unless_grasped(built, lambda: self.agent.grasped(self.cubes).any(-1)), layer_counts=counts
+        )
 
     # ------------------------------------------------------------------------------------------ dense reward
     def slot_positions(self) -> torch.Tensor:

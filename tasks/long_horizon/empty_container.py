@@ -172,10 +172,10 @@ class EmptyContainerEnv(ManiLongEnv):
     def evaluate(self):
         inside = self.objects_in_target()
         every = inside.all(-1)
-        grasped = torch.zeros_like(every)
-        if bool(every.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.objects).any(-1)
-        return dict(success=every & ~grasped, num_in_target=inside.sum(-1))
+        return dict(
+            success=self.unless_grasped(every, lambda: self.agent.grasped(self.objects).any(-1)),
+            num_in_target=inside.sum(-1),
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """3 per object in the target tray and not held, plus, for the next one: 0 before one is grasped

@@ -174,10 +174,11 @@ class EmptyDishwasherEnv(ManiLongEnv):
     def evaluate(self):
         in_rack = self.plate_in_rack()
         out = ~in_rack & (self.plate.pose.p[:, 2] > self.FALLEN_Z)
-        grasped = torch.zeros_like(out)
-        if bool(out.any()):  # contact queries are costly: only when they can matter
-            grasped = self.plate_grasped()
-        return dict(success=out & ~grasped, plate_in_rack=in_rack, door_angle=self.door_angle())
+        return dict(
+            success=self.unless_grasped(out, self.plate_grasped),
+            plate_in_rack=in_rack,
+            door_angle=self.door_angle(),
+        )
 
     def handle_position(self) -> torch.Tensor:
         return (self.door.pose * Pose.create_from_pq(torch.tensor([HANDLE_IN_DOOR], device=self.device))).p

@@ -89,10 +89,9 @@ class PlaceTwoCupsEnv(MugTreeEnv):
     def evaluate(self):
         hung = self.hung()
         enough = hung.sum(-1) >= NUM_TO_HANG
-        grasped = torch.zeros_like(enough)
-        if bool(enough.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.mugs).any(-1)
-        return dict(success=enough & ~grasped, num_hung=hung.sum(-1))
+        return dict(
+            success=self.unless_grasped(enough, lambda: self.agent.grasped(self.mugs).any(-1)), num_hung=hung.sum(-1)
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """3 per mug hung and not held (at most 2), plus, for the next one: 0 before one of the others is grasped

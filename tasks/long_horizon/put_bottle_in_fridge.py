@@ -200,10 +200,11 @@ class PutBottleInFridgeEnv(ManiLongEnv):
 
     def evaluate(self):
         inside = self.bottle_in_box() & self.bottle_in_compartment()
-        grasped = torch.zeros_like(inside)
-        if bool(inside.any()):  # contact queries are costly: only when they can matter
-            grasped = self.bottle_grasped()
-        return dict(success=inside & ~grasped, bottle_in_fridge=inside, door_angle=self.top_door_angle())
+        return dict(
+            success=self.unless_grasped(inside, self.bottle_grasped),
+            bottle_in_fridge=inside,
+            door_angle=self.top_door_angle(),
+        )
 
     def fridge_point(self, local) -> torch.Tensor:
         """A fridge-frame point in every env's world frame, (num_envs, 3)."""

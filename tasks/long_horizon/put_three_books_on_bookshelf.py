@@ -209,10 +209,10 @@ class PutThreeBooksOnBookshelfEnv(ManiLongEnv):
 
     def evaluate(self):
         on_shelf = self.books_on_top_shelf()
-        grasped = torch.zeros_like(on_shelf)
-        if bool(on_shelf.all(-1).any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.books)
-        return dict(success=on_shelf.all(-1) & ~grasped.any(-1), books_on_shelf=on_shelf.sum(-1))
+        return dict(
+            success=self.unless_grasped(on_shelf.all(-1), lambda: self.agent.grasped(self.books).any(-1)),
+            books_on_shelf=on_shelf.sum(-1),
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """3 per book on the top shelf and not held, plus, for the next: 0 before a book off the shelf is grasped

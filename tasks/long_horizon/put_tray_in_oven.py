@@ -81,10 +81,11 @@ class PutTrayInOvenEnv(OvenEnv):
 
     def evaluate(self):
         inside = self.tray_in_oven()
-        grasped = torch.zeros_like(inside)
-        if bool(inside.any()):  # contact queries are costly: only when they can matter
-            grasped = self.tray_grasped()
-        return dict(success=inside & ~grasped, tray_in_oven=inside, door_angle=self.door_angle())
+        return dict(
+            success=self.unless_grasped(inside, self.tray_grasped),
+            tray_in_oven=inside,
+            door_angle=self.door_angle(),
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The door opened (stages 0..3), then the tray grasped (4), held in the oven on the rack (5), released

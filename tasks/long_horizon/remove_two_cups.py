@@ -90,10 +90,9 @@ class RemoveTwoCupsEnv(MugTreeEnv):
     def evaluate(self):
         on = self.mugs_on_spots()
         both = on.all(-1)
-        grasped = torch.zeros_like(both)
-        if bool(both.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.mugs).any(-1)
-        return dict(success=both & ~grasped, num_removed=on.sum(-1))
+        return dict(
+            success=self.unless_grasped(both, lambda: self.agent.grasped(self.mugs).any(-1)), num_removed=on.sum(-1)
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """3 per mug on its spot and not held, plus, for the next one (mug 0, then mug 1): 0 before it is grasped

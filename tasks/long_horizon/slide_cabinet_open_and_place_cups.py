@@ -204,10 +204,9 @@ class SlideCabinetOpenAndPlaceCupsEnv(ManiLongEnv):
         inside = self.cup_in_chosen_half()
         opening = self.chosen_opening()
         candidate = inside & (opening > SUCCESS_SLIDE)
-        grasped = torch.zeros_like(candidate)
-        if bool(candidate.any()):  # contact queries are costly: only when they can matter
-            grasped = self.held().any(-1)
-        return dict(success=candidate & ~grasped, cup_inside=inside, door_opening=opening)
+        return dict(
+            success=self.unless_grasped(candidate, lambda: self.held().any(-1)), cup_inside=inside, door_opening=opening
+        )
 
     def cabinet_point(self, local: torch.Tensor) -> torch.Tensor:
         """Cabinet-frame points (num_envs, 3) in every env's world frame."""

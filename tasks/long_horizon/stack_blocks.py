@@ -93,10 +93,8 @@ class StackBlocksEnv(TargetCubesEnv):
 
     def evaluate(self):
         stacked = self._num_in_column()
-        grasped = torch.zeros_like(stacked, dtype=torch.bool)
-        if bool((stacked >= NUM_TARGETS).any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.cubes).any(-1)
-        return dict(success=(stacked >= NUM_TARGETS) & ~grasped, num_stacked=stacked)
+        success = self.unless_grasped(stacked >= NUM_TARGETS, lambda: self.agent.grasped(self.cubes).any(-1))
+        return dict(success=success, num_stacked=stacked)
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """3 per target cube in the column and not held, plus, for the next one: 0 before a target cube off the

@@ -77,10 +77,11 @@ class TakeTrayOutOfOvenEnv(OvenEnv):
     def evaluate(self):
         in_rack = self.tray_in_rack()
         out = ~in_rack & (self.tray.pose.p[:, 2] > self.FALLEN_Z)
-        grasped = torch.zeros_like(out)
-        if bool(out.any()):  # contact queries are costly: only when they can matter
-            grasped = self.tray_grasped()
-        return dict(success=out & ~grasped, tray_in_rack=in_rack, door_angle=self.door_angle())
+        return dict(
+            success=self.unless_grasped(out, self.tray_grasped),
+            tray_in_rack=in_rack,
+            door_angle=self.door_angle(),
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The door opened (stages 0..3), then the tray grasped (4), held out of the rack volume (5), and put down

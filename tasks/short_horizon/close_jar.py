@@ -108,10 +108,7 @@ class CloseJarEnv(ManiLongEnv):
 
     def evaluate(self):
         on_jar = self.lid_on_target()
-        grasped = torch.zeros_like(on_jar)
-        if bool(on_jar.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.is_grasping(self.lid)
-        return dict(success=on_jar & ~grasped, lid_on_jar=on_jar)
+        return dict(success=self.unless_grasped(on_jar, lambda: self.agent.is_grasping(self.lid)), lid_on_jar=on_jar)
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """0 before the lid is grasped (distance: the TCP to the lid's centre), 1 grasped (the lid to its place

@@ -140,10 +140,10 @@ class LightBulbInEnv(ManiLongEnv):
         in_socket = (
             (local[:, :2].abs() <= SUCCESS_HALF).all(-1) & (local[:, 2] >= SUCCESS_Z[0]) & (local[:, 2] <= SUCCESS_Z[1])
         )
-        grasped = torch.zeros_like(in_socket)
-        if bool(in_socket.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.bulbs).any(-1)
-        return dict(success=in_socket & ~grasped, bulb_in_socket=in_socket)
+        return dict(
+            success=self.unless_grasped(in_socket, lambda: self.agent.grasped(self.bulbs).any(-1)),
+            bulb_in_socket=in_socket,
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         success = self.evaluate()["success"]

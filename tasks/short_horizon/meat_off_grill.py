@@ -110,10 +110,10 @@ class MeatOffGrillEnv(ManiLongEnv):
 
     def evaluate(self):
         in_volume = self.meats_in_volume().gather(1, self.variation[:, None])[:, 0]
-        grasped = torch.zeros_like(in_volume)
-        if bool(in_volume.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.meats).any(-1)
-        return dict(success=in_volume & ~grasped, meat_in_volume=in_volume)
+        return dict(
+            success=self.unless_grasped(in_volume, lambda: self.agent.grasped(self.meats).any(-1)),
+            meat_in_volume=in_volume,
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """0 before the chosen meat is grasped (distance: the TCP to the meat's origin), 1 grasped (the meat to

@@ -138,10 +138,11 @@ class PlaceWineAtRackLocationEnv(ManiLongEnv):
     def evaluate(self):
         in_slot = self.bottle_in_slot()
         along = self.bottle_along_slot()
-        grasped = torch.zeros_like(in_slot)
-        if bool((in_slot & along).any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.is_grasping(self.bottle)
-        return dict(success=in_slot & along & ~grasped, bottle_in_slot=in_slot, bottle_along_slot=along)
+        return dict(
+            success=self.unless_grasped(in_slot & along, lambda: self.agent.is_grasping(self.bottle)),
+            bottle_in_slot=in_slot,
+            bottle_along_slot=along,
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """0 before the grasp, 1 grasped, 2 the bottle lying along the chosen slot with its bottom over the slot

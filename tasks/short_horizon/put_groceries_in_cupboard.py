@@ -236,10 +236,10 @@ class PutGroceriesInCupboardEnv(ManiLongEnv):
 
     def evaluate(self):
         on_shelf = self.on_bottom_shelf()
-        grasped = torch.zeros_like(on_shelf)
-        if bool(on_shelf.any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.grasped(self.items).any(-1)
-        return dict(success=on_shelf & ~grasped, item_on_shelf=on_shelf)
+        return dict(
+            success=self.unless_grasped(on_shelf, lambda: self.agent.grasped(self.items).any(-1)),
+            item_on_shelf=on_shelf,
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """0 before the chosen grocery is grasped (distance: the TCP to its grasp point), 1 grasped (its centre to

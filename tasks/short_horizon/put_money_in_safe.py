@@ -158,10 +158,11 @@ class PutMoneyInSafeEnv(ManiLongEnv):
     def evaluate(self):
         on_shelf = self.money_on_shelf()
         flat = self.money_flat()
-        grasped = torch.zeros_like(on_shelf)
-        if bool((on_shelf & flat).any()):  # contact queries are costly: only when they can matter
-            grasped = self.agent.is_grasping(self.money)
-        return dict(success=on_shelf & flat & ~grasped, money_on_shelf=on_shelf, money_flat=flat)
+        return dict(
+            success=self.unless_grasped(on_shelf & flat, lambda: self.agent.is_grasping(self.money)),
+            money_on_shelf=on_shelf,
+            money_flat=flat,
+        )
 
     def stage_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
         """0 before the grasp, 1 grasped, 2 the money's centre in the chosen compartment or its opening, 3 success;
