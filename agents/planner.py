@@ -189,6 +189,24 @@ class MotionPlanner:
         self._boxes = {b.name: b for b in boxes}
         self._set_enabled(list(self._boxes), True)
 
+    def obstacles(self) -> list[Box]:
+        """The box obstacles, as ``set_obstacles`` last set them or ``carry_along`` moved them."""
+        return list(self._boxes.values())
+
+    def carry_along(self, objects: tuple[str, ...], start: np.ndarray, end: np.ndarray) -> None:
+        """Moves the boxes of the held ``objects`` as the TCP moves from the full joint vector ``start`` to ``end``:
+        a sequence of moves checked before any is made (``skills.feasible``) plans each from where the last one left
+        what the gripper holds."""
+        self._qpos = np.asarray(start, dtype=np.float64)
+        motion = self._tcp_world(end) @ np.linalg.inv(self._tcp_world(start))
+        names = self._named(objects)
+        for name in names:
+            box = self._boxes[name]
+            self._boxes[name] = Box(
+                name, box.half_size, sapien.Pose(motion @ box.pose.to_transformation_matrix()), box.part_of
+            )
+        self._set_enabled(names, True)
+
     def _named(self, objects: tuple[str, ...]) -> list[str]:
         """The obstacles that make up the ``objects``: a box of that name, or one that is ``part_of`` it (a tray's
         five), so that a rollout that names what the gripper holds leaves all of it out. A door's boxes are not
@@ -345,18 +363,21 @@ class MotionPlanner:
             return "IK: no solution within the joint limits reaches the pose"
         return f"IK: no collision-free solution reaches the pose (in the way: {', '.join(self._collisions(first)[:3])})"
 
-    def _free_path_goals(self, goal_base: np.ndarray, qpos: np.ndarray) -> list[np.ndarray]:
+    def _free_path_goals(
+        self, goal_base: np.ndarray, qpos: np.ndarray, accept: Callable[[np.ndarray], bool] = lambda q: True
+    ) -> list[np.ndarray]:
         """The arm configurations a free (RRT-Connect) path is planned to, best first: the distinct
-        ``_ik_solutions`` (of ``REACH_RESTARTS`` where ``IK_RESTARTS`` find none), those with ``GOAL_MARGIN`` of
-        range left on every joint first, then the nearest to ``qpos``. mplib's own goal takes a random IK branch
-        (TurnTap's approach ended with the base turned by 6.1 rad and the wrist at its limit, with no range left for
-        the straight turns after it), so the same episode ended in different configurations from run to run."""
+        ``_ik_solutions`` that ``accept`` takes (of ``REACH_RESTARTS`` where ``IK_RESTARTS`` give none), those with
+        ``GOAL_MARGIN`` of range left on every joint first, then the nearest to ``qpos``. mplib's own goal takes a
+        random IK branch (TurnTap's approach ended with the base turned by 6.1 rad and the wrist at its limit, with
+        no range left for the straight turns after it), so the same episode ended in different configurations from
+        run to run."""
         idx = self.planner.move_group_joint_indices
         lo, hi = self.planner.joint_limits[idx, 0], self.planner.joint_limits[idx, 1]
         goals: list[np.ndarray] = []
         for restarts in (IK_RESTARTS, REACH_RESTARTS):
             for q in self._ik_solutions(goal_base, qpos, restarts):
-                if all(np.abs(q[idx] - g).max() > 1e-2 for g in goals):
+                if all(np.abs(q[idx] - g).max() > 1e-2 for g in goals) and accept(q[idx]):
                     goals.append(q[idx])
             if goals:
                 break
@@ -413,6 +434,13 @@ class MotionPlanner:
         _, positions, _, _, _ = self.planner.TOPP(np.vstack(path), self.control_dt)
         return positions
 
+    def _line_follows(self, end: np.ndarray, qpos: np.ndarray, then_base: np.ndarray) -> bool:
+        """Whether a straight TCP line to ``then_base`` from the arm configuration ``end`` stays within the joint
+        limits without a jump (``_plan_linear`` without collision checking, as the line that follows is planned)."""
+        full = qpos.copy()
+        full[: len(end)] = end
+        return self._plan_linear(full, then_base, collision=False).success
+
     def _free_path_to(self, end: np.ndarray, qpos: np.ndarray) -> np.ndarray | None:
         """An RRT-Connect path from ``qpos`` to the arm configuration ``end``, None when none is found in time or it
         jumps."""
@@ -423,10 +451,12 @@ class MotionPlanner:
             )
         return res["position"] if res["status"] == "Success" and self._path_ok(res["position"], qpos) else None
 
-    def _plan_linear(self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15) -> PlanResult:
+    def _plan_linear(
+        self, qpos: np.ndarray, goal_base: np.ndarray, max_joint_step: float = 0.15, collision: bool = True
+    ) -> PlanResult:
         # ``max_joint_step`` is per IK sample (a centimetre apart), before time parameterisation
         """A straight TCP line (position lerp, rotation slerp) solved by IK every centimetre / 3 degrees,
-        checked for collisions and joint jumps, then time-parameterised."""
+        checked for joint jumps and (``collision``) collisions, then time-parameterised."""
         start = self._ee_pose(qpos)
         dist = float(np.linalg.norm(goal_base[:3] - start[:3]))
         dot = float(np.clip(abs(np.dot(start[3:], goal_base[3:])), 0.0, 1.0))
@@ -452,7 +482,7 @@ class MotionPlanner:
                     return PlanResult(False, reason=f"linear: a joint limit {t:.0%} along the line")
             if np.abs(nxt[idx] - q[idx]).max() > max_joint_step:
                 return PlanResult(False, reason=f"linear: joint jump {t:.0%} along the line (singularity)")
-            if self._in_collision(nxt[idx]):
+            if collision and self._in_collision(nxt[idx]):
                 pairs = ", ".join(self._collisions(nxt)[:3])
                 return PlanResult(False, reason=f"linear: collision {t:.0%} along the line ({pairs})")
             q = nxt
@@ -520,6 +550,7 @@ class MotionPlanner:
         ignore: tuple[str, ...] = (),
         self_motion: bool = False,
         carried: tuple[str, ...] = (),
+        then: sapien.Pose | None = None,
     ) -> PlanResult:
         """Plans from the full joint vector ``qpos`` (arm + fingers) to the world-frame TCP ``target``.
 
@@ -534,6 +565,9 @@ class MotionPlanner:
         ``carried``: held objects, left out as obstacles but moved with the TCP as they sit in the gripper at
         ``qpos`` and checked against the other obstacles along every collision-checked path (``_carry``; mplib's
         attached objects are checked against point clouds only).
+        ``then``: a world-frame TCP pose the arm goes on to by a straight line without collision checking (a mug slid
+        onto a spoke): the plan ends only in a configuration from which that line stays within the joint limits
+        (``_line_follows``), where the configuration a plan would otherwise end in is one of many.
         """
         pose = as_pose(target)
         goal = np.hstack([pose.p, pose.q])
@@ -549,12 +583,17 @@ class MotionPlanner:
             unreachable = self._unreachable(goal_base, qpos)
             if unreachable:
                 return PlanResult(False, reason=unreachable)
+            then_base = None if then is None else self.planner.transform_goal_to_wrt_base(np.hstack([then.p, then.q]))
+
+            def follows(end: np.ndarray) -> bool:
+                return then_base is None or self._line_follows(end, qpos, then_base)
+
             line = self._plan_linear(qpos, goal_base) if linear else None
-            if line is not None and line.success:
+            if line is not None and line.success and follows(line.path[-1]):
                 return line
             res = self.planner.plan_screw(goal, qpos.copy(), time_step=self.control_dt)
             path = self._finish_on_target(res["position"], qpos, goal_base) if res["status"] == "Success" else None
-            if path is not None and self._path_ok(path, qpos):
+            if path is not None and self._path_ok(path, qpos) and follows(path[-1]):
                 return PlanResult(True, path, "", "screw")
             screw_reason = res["status"] if res["status"] != "Success" else "ended off target, jumped or collided"
             if line is not None:  # a linear move may fall back on the screw motion, never on a free path
@@ -565,7 +604,9 @@ class MotionPlanner:
                         return after
                     return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}; {after.reason}")
                 return PlanResult(False, reason=f"{line.reason}; screw: {screw_reason}")
-            ends = self._free_path_goals(goal_base, qpos)[:FREE_PATH_TRIES]
+            ends = self._free_path_goals(goal_base, qpos, follows)[:FREE_PATH_TRIES]
+            if then_base is not None and not ends:
+                return PlanResult(False, reason=f"screw: {screw_reason}; no goal configuration the line follows from")
             for end in ends:
                 path = self._joint_line(end, qpos)
                 if path is not None:
@@ -580,8 +621,12 @@ class MotionPlanner:
                     goal, qpos.copy(), time_step=self.control_dt, planning_time=self.rrt_time_limit, wrt_world=True
                 )
             if res["status"] == "Success" and self._path_ok(res["position"], qpos):
-                return PlanResult(True, self._unwound(res["position"], qpos), "", "rrt_connect")
-            rrt_reason = res["status"] if res["status"] != "Success" else "joint jump or collision in the path"
+                path = self._unwound(res["position"], qpos)
+                if follows(path[-1]):
+                    return PlanResult(True, path, "", "rrt_connect")
+                rrt_reason = "ends where the line that follows cannot be made"
+            else:
+                rrt_reason = res["status"] if res["status"] != "Success" else "joint jump or collision in the path"
             return PlanResult(False, reason=f"screw: {screw_reason}; rrt_connect: {rrt_reason}")
         except RuntimeError as err:  # mplib raises on degenerate goals; a failed plan is a result
             return PlanResult(False, reason=f"planner error: {err}")

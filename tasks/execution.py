@@ -46,6 +46,8 @@ class Motion:
     self_motion: bool = False
     """a linear motion whose line fails may start from another arm configuration (``MotionPlanner.plan``)"""
     carried: tuple[str, ...] = ()
+    then: sapien.Pose | None = None
+    """where the TCP goes straight on to after this motion (``MotionPlanner.plan``)"""
 
 
 def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_q: np.ndarray) -> PlanResult:
@@ -55,7 +57,7 @@ def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_
     reasons = []
     for goal in sorted(motion.goals, key=lambda g: -abs(float(np.dot(g.q, tcp_q)))) + list(motion.fallbacks):
         result = planner.plan(
-            qpos, goal, motion.collision, motion.linear, motion.ignore, motion.self_motion, motion.carried
+            qpos, goal, motion.collision, motion.linear, motion.ignore, motion.self_motion, motion.carried, motion.then
         )
         if result.success:
             return result

@@ -34,6 +34,13 @@ class Move(NamedTuple):
     collision: bool = True
     linear: bool = False
     ignore: tuple[str, ...] = ()
+    self_motion: bool = False
+    """a straight line that fails from the arm's configuration may start from another (``MotionPlanner.plan``)"""
+    then: sapien.Pose | None = None
+    """where the TCP goes straight on to after this move (``MotionPlanner.plan``)"""
+    carried: tuple[str, ...] = ()
+    """what the gripper holds, moved with it (and, where the move is collision-checked, checked against the rest:
+    ``MotionPlanner.plan``)"""
 
 
 def _poses(poses: Poses) -> list[sapien.Pose]:
@@ -264,17 +271,32 @@ def insert_along(ex: SolverExecutor, axis, depth: float, name: str) -> None:
 
 # ------------------------------------------------------------------------------------------- planning
 def feasible(planner: MotionPlanner, qpos: np.ndarray, moves: list[Move], straight: bool) -> bool:
-    """Whether every move can be planned, each from where the previous one ends: all as straight TCP lines (or
-    screw motions where a line meets a singularity: ``straight``), or as the solver plans them."""
+    """Whether every move can be planned, each from where the previous one ends, with what the gripper holds where
+    the previous one left it: all as straight TCP lines (or screw motions where a line meets a singularity:
+    ``straight``), or as the solver plans them."""
     q = np.asarray(qpos, dtype=np.float64)
-    for move in moves:
-        result = planner.plan(
-            q, move.pose, collision=move.collision, linear=move.linear or straight, ignore=move.ignore
-        )
-        if not result.success:
-            return False
-        q = np.concatenate([result.path[-1], q[result.path.shape[1] :]])
-    return True
+    boxes = planner.obstacles()
+    try:
+        for move in moves:
+            result = planner.plan(
+                q,
+                move.pose,
+                collision=move.collision,
+                linear=move.linear or straight,
+                ignore=move.ignore,
+                self_motion=move.self_motion,
+                then=move.then,
+                carried=move.carried,
+            )
+            if not result.success:
+                return False
+            end = np.concatenate([result.path[-1], q[result.path.shape[1] :]])
+            if move.carried:
+                planner.carry_along(move.carried, q, end)
+            q = end
+        return True
+    finally:
+        planner.set_obstacles(boxes)
 
 
 def choose_feasible(ex: SolverExecutor, candidates: list[list[Move]]) -> tuple[int, bool]:
@@ -288,6 +310,26 @@ def choose_feasible(ex: SolverExecutor, candidates: list[list[Move]]) -> tuple[i
         if feasible(ex.planner, q0, moves, straight=True):
             return k, True
     return next((k for k, m in enumerate(candidates) if feasible(ex.planner, q0, m, straight=False)), 0), False
+
+
+def make(ex: SolverExecutor, move: Move, straight: bool) -> None:
+    """One of the moves ``choose_feasible`` chose: as a straight TCP line or screw motion where it chose straight
+    ones (the arm's configuration is then the one checked), falling back on the move as it says, or as it says."""
+    kwargs = dict(
+        collision=move.collision,
+        ignore=move.ignore,
+        label=move.label,
+        carried=move.carried,
+        self_motion=move.self_motion,
+        then=move.then,
+    )
+    if straight and not move.linear:
+        try:
+            ex.move(move.pose, linear=True, **kwargs)
+            return
+        except SolverFailed:
+            pass
+    ex.move(move.pose, linear=move.linear, **kwargs)
 
 
 def go(ex: SolverExecutor, goals: list[Poses], label: str, ignore: tuple[str, ...] = ()) -> None:

@@ -63,13 +63,17 @@ class SolverExecutor:
         ignore: tuple[str, ...] = (),
         label: str = "move",
         carried: tuple[str, ...] = (),
+        self_motion: bool = False,
+        then: sapien.Pose | None = None,
     ) -> PlanResult:
         """Plans to ``pose`` (a list gives equivalent goals, e.g. a symmetric grasp and its 180-degree flip) and
         follows the plan (``Executor.move``); raises SolverFailed if no goal can be planned. ``linear``,
-        ``collision``, ``ignore`` and ``carried`` are those of ``MotionPlanner.plan``."""
+        ``collision``, ``ignore``, ``carried``, ``self_motion`` and ``then`` are those of ``MotionPlanner.plan``."""
         self.decision(label, collision)
         goals = tuple(pose) if isinstance(pose, list) else (pose,)
-        (result,) = self.executor.move({0: Motion(goals, collision, linear, ignore, carried=carried)}).values()
+        (result,) = self.executor.move(
+            {0: Motion(goals, collision, linear, ignore, self_motion=self_motion, carried=carried, then=then)}
+        ).values()
         if not result.success:
             raise SolverFailed(f"{label}: {result.reason}")
         self.log.append(f"{label}: {result.method} {len(result.path)} steps")

@@ -10,6 +10,7 @@ from manilong_ms.eval.rollout import action_motion
 from manilong_ms.policy.base import Action
 from manilong_ms.tasks.execution import Motion, plan_to_goals
 from manilong_ms.tasks.sampling import top_down_quat
+from manilong_ms.tasks.skills import Move, feasible
 from manilong_ms.tasks.solver import SolverExecutor, SolverFailed, run_solver
 
 
@@ -213,6 +214,23 @@ def test_what_a_carried_object_touches_at_the_start_does_not_block_it(planner, e
     assert planner.plan(q, up, linear=True, carried=("cup",)).success
 
 
+def test_a_sequence_checked_before_it_is_made_plans_each_move_with_the_held_object_where_the_last_left_it(planner, env):
+    """``skills.feasible``: a cup lifted 15 cm (not collision-checked) and then carried sideways meets a wall at the
+    height it was lifted to, not at the height it stood at; the wall alone does not block the arm. The obstacles are
+    as they were afterwards."""
+    q = _qpos(env).astype(np.float64)
+    start = _tcp_world(env, planner, q)
+    cup = Box("cup", (0.03, 0.03, 0.05), sapien.Pose(start.p - [0.0, 0.0, 0.05]))
+    up = sapien.Pose(start.p + [0.0, 0.0, 0.15], start.q)
+    wall = Box("wall", (0.15, 0.01, 0.04), sapien.Pose(up.p + [0.0, 0.125, -0.1]))
+    planner.set_obstacles([cup, wall])
+    lift = Move("lift", up, collision=False, linear=True, carried=("cup",))
+    across = Move("across", sapien.Pose(up.p + [0.0, 0.25, 0.0], up.q), linear=True, carried=("cup",))
+    assert feasible(planner, q, [lift, across._replace(carried=(), ignore=("cup",))], straight=True)
+    assert not feasible(planner, q, [lift, across], straight=True)
+    assert planner.obstacles() == [cup, wall]
+
+
 def test_a_rollout_carries_what_the_gripper_holds():
     action = Action(pose=np.eye(4), gripper_open=False, collision=True, demo_step=0)
     motion = action_motion(action, gripper_open=False, held=("cup",))
@@ -250,6 +268,28 @@ def test_a_straight_line_never_leaves_the_joint_limits(planner, env):
     end[:7] = around.path[-1]
     np.testing.assert_allclose(planner._ee_pose(end)[:3], goal[:3], atol=2e-3)
     assert not blocked.success and "joint limit" in blocked.reason
+
+
+def test_a_move_with_a_line_to_follow_ends_where_that_line_can_be_made(planner, env):
+    """``then`` (a mug slid onto a spoke from the tip it was brought to): the move ends in an arm configuration from
+    which the straight line to ``then`` stays within the joint limits, and where no configuration of the goal makes
+    it, the move fails and says so, though the goal alone can be reached; ``Motion.then`` reaches the planner."""
+    planner.set_obstacles([])  # the line that follows is not collision-checked
+    qpos = _qpos(env)
+    goal = sapien.Pose([0.05, 0.15, 0.15], top_down_quat(0.3))
+    below = sapien.Pose(goal.p - [0.0, 0.0, 0.1], goal.q)
+    result = planner.plan(qpos, goal, then=below)
+    assert result.success
+    end = qpos.astype(np.float64).copy()
+    end[:7] = result.path[-1]
+    then_base = planner.planner.transform_goal_to_wrt_base(np.hstack([below.p, below.q]))
+    assert planner._plan_linear(end, then_base).success
+    far = sapien.Pose(goal.p + [1.2, 0.0, 0.0], goal.q)
+    assert planner.plan(qpos, goal).success
+    blocked = planner.plan(qpos, goal, then=far)
+    assert not blocked.success and "the line follows from" in blocked.reason
+    motion = Motion((goal,), then=far)
+    assert not plan_to_goals(planner, qpos, motion, goal.q).success
 
 
 def test_a_path_that_winds_a_full_turn_joint_is_replanned_a_turn_back(planner, env):

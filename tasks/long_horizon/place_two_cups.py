@@ -14,14 +14,7 @@ from manilong_ms.tasks.base import NearMiss, np_pose, points_to_world
 from manilong_ms.tasks.mug_tree_scene import PRE_GRASP, RIM_ANGLES, SLIDE_OFF, UNLOAD, MugTreeEnv, rim_grasp
 from manilong_ms.tasks.registry import register_solver, register_task
 from manilong_ms.tasks.sampling import sample_separated_xy, yaw_quat
-from manilong_ms.tasks.skills import (
-    Move,
-    approach_and_grasp,
-    choose_feasible,
-    lift,
-    pull_along,
-    release_and_retreat,
-)
+from manilong_ms.tasks.skills import Move, choose_feasible, make, release_and_retreat
 
 NUM_ON_TABLE, NUM_TO_HANG = 3, 2
 FREE_SPOKES = 3  # spokes 0-2; spoke 3 carries mug 3 from the start
@@ -150,49 +143,72 @@ class PlaceTwoCupsEnv(MugTreeEnv):
         return dict(mugs=[np_pose(m) for m in self.mugs], spokes=self.spokes(), hanging=self.hanging)
 
 
+def _hang_moves(env: PlaceTwoCupsEnv, k: int, spoke: int, in_hand: sapien.Pose, hand_q) -> list[Move]:
+    """Mug ``k``, held with the TCP at ``in_hand`` in its frame, onto ``spoke``: upright (the hand turned
+    ``hand_q``) over the tree, then where it would hang slid out past the spoke's tip and 1 cm up, its handle's
+    opening on the spoke's axis; along the spoke; the hand backed out of its mouth. Turning on the way over, the
+    screw motion swings the mug low over the table, into the mugs still standing there (checked against them: a
+    brush tips one over)."""
+    spoke_frame = env.spokes()[spoke]
+    hung = spoke_frame * env.hanging
+    out = spoke_frame.to_transformation_matrix()[:3, 0]
+    start = sapien.Pose(hung.p + SLIDE_OFF * out + [0.0, 0.0, UNLOAD], hung.q) * in_hand
+    end = sapien.Pose(start.p - SLIDE_OFF * out, start.q)
+    back = -PRE_GRASP * end.to_transformation_matrix()[:3, 2]
+    held = (env.mugs[k].name,)
+    return [
+        Move(f"over_spoke{spoke}", sapien.Pose([*start.p[:2], OVER_TREE_Z], hand_q), carried=held),
+        Move(f"above_spoke{spoke}_tip", start, carried=held, then=end),
+        Move(f"pull_mug{k}_onto_spoke{spoke}", end, collision=False, linear=True, self_motion=True, carried=held),
+        Move(f"retreat_mug{k}", sapien.Pose(end.p + back, end.q), collision=False, linear=True),
+    ]
+
+
 @register_solver("ManiLong-PlaceTwoCups-v1")
 def solve_place_two_cups(env: PlaceTwoCupsEnv, ex) -> None:
-    """RLBench's waypoints per mug, mug 0 onto spoke 0, then mug 1 onto spoke 1: above the mug, pinch its rim
-    (top-down) and close; lift; carry it to where it would hang on the spoke, slid out past the spoke's tip and
-    1 cm up, its handle's opening on the spoke's axis; slide it in along the spoke, open (it drops onto the spoke)
-    and back the hand out of the mouth. Of the rim points it may pinch (``RIM_ANGLES``) it takes the first whose
-    moves can all be planned (``choose_feasible``)."""
+    """RLBench's waypoints per mug, mug 0 then mug 1, each onto a free spoke: above the mug, pinch its rim
+    (top-down) and close; lift; ``_hang_moves`` (the slide along the spoke from another arm configuration where
+    the one it arrived in meets a joint limit); open between the pull and the retreat (the mug drops onto the
+    spoke). Of the free spokes (its own first) and the rim points it may pinch (``RIM_ANGLES``) it takes the first
+    pair whose moves can all be planned (``choose_feasible``), and once the mug is lifted, where it really sits in
+    the hand, the first free spoke (the chosen one first) it can be hung on from there."""
+    free = list(range(FREE_SPOKES))
     for k in range(NUM_TO_HANG):
-        state = env.task_state()
-        mug, spoke = state["mugs"][k], state["spokes"][k]
-        out = spoke.to_transformation_matrix()[:3, 0]
-        hung = spoke * state["hanging"]
+        mug = np_pose(env.mugs[k])
+        options = [(s, angle) for s in sorted(free, key=lambda s: s != k) for angle in RIM_ANGLES]
         candidates = []
-        for angle in RIM_ANGLES:
-            grasp = rim_grasp(angle)
-            at = mug * grasp
+        for spoke, angle in options:
+            at = mug * rim_grasp(angle)
             axis = at.to_transformation_matrix()[:3, 2]
-            start = sapien.Pose(hung.p + SLIDE_OFF * out + [0.0, 0.0, UNLOAD], hung.q) * grasp
-            end = sapien.Pose(start.p - SLIDE_OFF * out, start.q)
-            back = -PRE_GRASP * end.to_transformation_matrix()[:3, 2]
             candidates.append(
                 [
                     Move(f"above_mug{k}", sapien.Pose(at.p - PRE_GRASP * axis, at.q)),
                     Move(f"grasp_mug{k}", at, collision=False, linear=True),
-                    Move(f"lift_mug{k}", sapien.Pose([*at.p[:2], LIFT_Z], at.q), collision=False, linear=True),
-                    Move(f"above_spoke{k}_tip", start, ignore=(env.mugs[k].name,)),
-                    Move(f"pull_mug{k}_onto_spoke{k}", end, collision=False, linear=True),
-                    Move(f"retreat_mug{k}", sapien.Pose(end.p + back, end.q), collision=False, linear=True),
+                    Move(
+                        f"lift_mug{k}",
+                        sapien.Pose([*at.p[:2], LIFT_Z], at.q),
+                        collision=False,
+                        linear=True,
+                        carried=(env.mugs[k].name,),
+                    ),
+                    *_hang_moves(env, k, spoke, rim_grasp(angle), at.q),
                 ]
             )
-        chosen, _ = choose_feasible(ex, candidates)
+        chosen, straight = choose_feasible(ex, candidates)
         above, at, up, *_ = candidates[chosen]
-        approach_and_grasp(ex, at.pose, above.pose, f"mug{k}")
-        lift(ex, up.pose, f"mug{k}")
-        # where the mug really sits in the hand, not where the pinch was aimed
+        make(ex, above, straight)
+        make(ex, at, straight)
+        ex.close_gripper(label=f"close_mug{k}")
+        make(ex, up, straight)
         in_hand = np_pose(env.mugs[k]).inv() * np_pose(env.agent.tcp)
-        start_pose = sapien.Pose(hung.p + SLIDE_OFF * out + [0.0, 0.0, UNLOAD], hung.q) * in_hand
-        # upright over to the tree first, then turned to hang: turning on the way, the screw motion swings the mug
-        # low over the table, into the mugs still standing there (checked against them: a brush tips one over)
-        held = (env.mugs[k].name,)
-        here = np_pose(env.agent.tcp)
-        ex.move(sapien.Pose([*start_pose.p[:2], OVER_TREE_Z], here.q), carried=held, label=f"over_spoke{k}")
-        ex.move(start_pose, carried=held, label=f"above_spoke{k}_tip")
-        pull_along(ex, -out, SLIDE_OFF, f"mug{k}_onto_spoke{k}")
+        spokes = sorted(free, key=lambda s: s != options[chosen][0])
+        hangs = [_hang_moves(env, k, s, in_hand, np_pose(env.agent.tcp).q) for s in spokes]
+        hang, straight = choose_feasible(ex, hangs)
+        spoke = spokes[hang]
+        free.remove(spoke)
+        over, above_tip, pull, _ = hangs[hang]
+        make(ex, over, straight)
+        make(ex, above_tip, straight)
+        make(ex, pull, straight)
         hand = np_pose(env.agent.tcp).to_transformation_matrix()[:3, 2]
         release_and_retreat(ex, -PRE_GRASP * hand, f"mug{k}")
