@@ -15,10 +15,16 @@ def env(request):
     e.close()
 
 
-def test_point_cloud_has_n_points_inside_the_workspace_and_none_on_robot_or_table(env):
+@pytest.fixture(scope="module")
+def captured(env):
+    """The camera rig's point cloud at reset, captured once per task (a capture costs up to a second)."""
+    return env.unwrapped.capture_point_cloud()
+
+
+def test_point_cloud_has_n_points_inside_the_workspace_and_none_on_robot_or_table(env, captured):
     base = env.unwrapped
     cfg = base.point_cloud_config
-    pc = base.capture_point_cloud()
+    pc = captured
     assert pc.xyz.shape == (1, cfg.num_points, 3) and pc.rgb.shape == (1, cfg.num_points, 3)
     assert pc.seg.shape == (1, cfg.num_points)
     xyz = pc.xyz[0].numpy()
@@ -31,9 +37,9 @@ def test_point_cloud_has_n_points_inside_the_workspace_and_none_on_robot_or_tabl
     assert not robot_ids & set(pc.seg[0].tolist())
 
 
-def test_every_task_object_is_seen(env):
+def test_every_task_object_is_seen(env, captured):
     base = env.unwrapped
-    pc = base.capture_point_cloud()
+    pc = captured
     seen = {pc.id_map[int(i)][0] for i in np.unique(pc.seg[0].numpy())}
     movable = {name for name, cls in pc.id_map.values() if cls not in ("robot", "table", "ground", "background")}
     # every object of the task is visible to the 4-camera rig, except at most one hidden one (a cube in a drawer)
