@@ -1,8 +1,21 @@
 import os
 
 import pytest
+import sapien
+import torch
+
+import manilong_ms  # noqa: F401  (chooses the Vulkan driver before the first render system)
 
 os.environ.setdefault("WANDB_MODE", "offline")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _render_context():
+    """One render system alive for the whole session: SAPIEN's Vulkan context goes when the last render system
+    does, and every env built after that pays its creation again (5 s on lavapipe at its first capture, against
+    0.1 s with a context alive), which a test closing its env before the next one builds would pay every time.
+    On the device the envs render with (``ManiLongEnv``: the CPU where there is no CUDA), as SAPIEN renders on one."""
+    yield None if torch.cuda.is_available() else sapien.render.RenderSystem(sapien.Device("cpu"))
 
 
 @pytest.fixture(scope="session", autouse=True)
