@@ -275,7 +275,7 @@ def feasible(planner: MotionPlanner, qpos: np.ndarray, moves: list[Move], straig
     the previous one left it: all as straight TCP lines (or screw motions where a line meets a singularity:
     ``straight``), or as the solver plans them."""
     q = np.asarray(qpos, dtype=np.float64)
-    boxes = planner.obstacles()
+    boxes = planner.obstacles() if any(move.carried for move in moves) else None
     try:
         for move in moves:
             result = planner.plan(
@@ -296,7 +296,8 @@ def feasible(planner: MotionPlanner, qpos: np.ndarray, moves: list[Move], straig
             q = end
         return True
     finally:
-        planner.set_obstacles(boxes)
+        if boxes is not None:  # what carry_along moved goes back
+            planner.set_obstacles(boxes)
 
 
 def choose_feasible(ex: SolverExecutor, candidates: list[list[Move]]) -> tuple[int, bool]:
