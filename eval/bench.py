@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from manilong_ms.datasets import env_and_planner, generate_episode
 from manilong_ms.tasks.registry import TASKS
+from manilong_ms.tasks.solver import run_solver
 from manilong_ms.usage import AtLeast, Task
 
 REFERENCE_TASK = "PickCube-v1"
@@ -34,6 +35,36 @@ def _steps_per_second(env: gym.Env, steps: int, seed: int = 0) -> float:
     for a in actions:
         env.step(a)
     return steps / (time.perf_counter() - start)
+
+
+class _ActionLog(gym.Wrapper):
+    """Passes every step through and keeps its action."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.actions: list[torch.Tensor] = []
+
+    def step(self, action):
+        self.actions.append(torch.as_tensor(action).clone())
+        return self.env.step(action)
+
+
+def _solver_actions(env: gym.Env, seed: int) -> list[torch.Tensor]:
+    """The control actions of the task's scripted solver on ``seed`` (``env`` in ``pd_joint_pos``)."""
+    log = _ActionLog(env)
+    run_solver(log, seed)
+    return log.actions
+
+
+def _replay_steps_per_second(env: gym.Env, actions: list[torch.Tensor], seed: int) -> float:
+    """Control steps per second replaying ``actions`` from ``seed``'s layout, rebuilt as ``run_solver`` rebuilds it:
+    the task's objects grasped, dragged and put down, which small random arm moves never do."""
+    env.unwrapped.reset(seed=seed, options=dict(reconfigure=True))
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    return len(actions) / (time.perf_counter() - start)
 
 
 def seconds_per_call(fn: Callable[[], object], repeats: int, cuda: bool = False) -> float:
@@ -56,8 +87,8 @@ def _median(values: list[float]) -> float:
     return float(np.median(values))
 
 
-def _make(task: str, **kwargs) -> gym.Env:
-    return gym.make(task, control_mode="pd_joint_delta_pos", reward_mode="sparse", **kwargs)
+def _make(task: str, control_mode: str = "pd_joint_delta_pos", **kwargs) -> gym.Env:
+    return gym.make(task, control_mode=control_mode, reward_mode="sparse", **kwargs)
 
 
 @dataclass
@@ -74,6 +105,9 @@ class SimBench:
     """rounds per task, each timing the reference and the task back to back"""
     sim_backend: Literal["physx_cpu", "physx_cuda"] = "physx_cpu"
     """the simulator (physx_cuda needs a GPU)"""
+    while_solving: bool = False
+    """also time the steps of the task's scripted solution (seed 0) replayed: the task's objects grasped and moved
+    (a rope dragged), not only the arm's small random moves"""
     json: bool = False
     """print the report as JSON"""
 
@@ -101,21 +135,35 @@ class SimBench:
             env.close()
             ref_steps += [r for r, _ in pairs]
             ref_captures += [r for r, _ in captures]
-            rows.append(
-                dict(
-                    task=task,
-                    steps_per_second=_median([t for _, t in pairs]),
-                    steps_ratio_to_reference=_median([t / r for r, t in pairs]),
-                    seconds_per_capture=_median([t for _, t in captures]),
-                    capture_ratio_to_reference=_median([t / r for r, t in captures]),
-                )
+            row = dict(
+                task=task,
+                steps_per_second=_median([t for _, t in pairs]),
+                steps_ratio_to_reference=_median([t / r for r, t in pairs]),
+                seconds_per_capture=_median([t for _, t in captures]),
+                capture_ratio_to_reference=_median([t / r for r, t in captures]),
             )
+            if self.while_solving:
+                solving = _make(task, "pd_joint_pos", obs_mode="state_dict", sim_backend=self.sim_backend)
+                actions = _solver_actions(solving, 0)
+                solved = [
+                    (_steps_per_second(ref_env, self.steps), _replay_steps_per_second(solving, actions, 0))
+                    for _ in range(self.rounds)
+                ]
+                solving.close()
+                ref_steps += [r for r, _ in solved]
+                row.update(
+                    solving_steps=len(actions),
+                    solving_steps_per_second=_median([t for _, t in solved]),
+                    solving_ratio_to_reference=_median([t / r for r, t in solved]),
+                )
+            rows.append(row)
         ref_env.close()
         ref_pc_env.close()
         ref_sps, ref_capture_s = _median(ref_steps), _median(ref_captures)
         report = dict(
             backend=self.sim_backend,
             controller="pd_joint_delta_pos",
+            solving_controller="pd_joint_pos",
             reward_mode="sparse",
             reference=dict(
                 task=REFERENCE_TASK,
@@ -131,9 +179,15 @@ class SimBench:
         else:
             print(f"reference {REFERENCE_TASK}: {ref_sps:.0f} steps/s, {ref_capture_s * 1000:.0f} ms per point cloud")
             for r in rows:
+                solving = (
+                    f"  solving {r['solving_steps_per_second']:6.0f} steps/s (x{r['solving_ratio_to_reference']:.2f})"
+                    if "solving_steps_per_second" in r
+                    else ""
+                )
                 print(
                     f"{r['task']:32s} {r['steps_per_second']:8.0f} steps/s (x{r['steps_ratio_to_reference']:.2f})"
                     f"  {r['seconds_per_capture'] * 1000:7.0f} ms/capture (x{r['capture_ratio_to_reference']:.2f})"
+                    + solving
                 )
         return report
 

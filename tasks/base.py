@@ -353,7 +353,7 @@ class ManiLongEnv(BaseEnv):
         return [Box("table", TABLE_HALF_SIZE, sapien.Pose(p=np.add(TABLE_CENTER, [0, 0, -0.003])))]
 
     def graspable_objects(self) -> dict[str, Actor | Link]:
-        """What the gripper can hold, by name: every dynamic actor and every moving link of the task's
+        """What the gripper can hold, by name: every dynamic actor and every moving link with a shape of the task's
         articulations (used to record when the gripper really closes on or releases something)."""
         out: dict[str, Actor | Link] = {}
         for actor in self.scene.actors.values():
@@ -361,7 +361,8 @@ class ManiLongEnv(BaseEnv):
                 out[actor.name.split(PART_SEPARATOR)[0]] = actor
         for art in self.scene.articulations.values():
             if art is not self.agent.robot:
-                out.update({link.name: link for link in art.links[1:]})
+                links = art.links[1:] if bool(art.fixed_root_link.any()) else art.links  # a rope's root is its tail
+                out.update({link.name: link for link in links if link._bodies[0].get_collision_shapes()})
         return out
 
     def task_state(self) -> dict[str, Any]:
@@ -381,7 +382,7 @@ class ManiLongEnv(BaseEnv):
     def segmentation_names(self) -> dict[int, tuple[str, str]]:
         """id -> (name, class) for every actor and link in the scene."""
         out = {0: ("background", "background")}
-        for seg_id, obj in self.segmentation_id_map.items():
+        for seg_id, obj in self.drawn_objects().items():
             if isinstance(obj, Link):
                 out[seg_id] = (obj.name, "robot" if obj.articulation is self.agent.robot else obj.articulation.name)
             elif isinstance(obj, Actor):
@@ -389,13 +390,23 @@ class ManiLongEnv(BaseEnv):
                 out[seg_id] = (name, self.object_class(name))
         return out
 
+    def drawn_objects(self) -> dict[int, Actor | Link]:
+        """Segmentation id -> actor or link, of those that have something to draw: a rope's shapeless knots
+        never appear in an image."""
+        return {
+            seg_id: obj
+            for seg_id, obj in self.segmentation_id_map.items()
+            if not isinstance(obj, Link)
+            or obj._objs[0].entity.find_component_by_type(sapien.render.RenderBodyComponent)
+        }
+
     def segment_poses(self, env_index: int = 0) -> dict[str, np.ndarray]:
         """Name -> world pose (x, y, z, qw, qx, qy, qz) of every segmented actor and link that is not the robot's:
         the simulator's truth behind the segmentation (for demo records and the privileged oracle only)."""
         names = self.segmentation_names()
         return {
             names[seg_id][0]: obj.pose.raw_pose[env_index].cpu().numpy().astype(np.float64)
-            for seg_id, obj in self.segmentation_id_map.items()
+            for seg_id, obj in self.drawn_objects().items()
             if not (isinstance(obj, Link) and obj.articulation is self.agent.robot)
         }
 
