@@ -262,10 +262,11 @@ def _lid_point(state: dict, angle: float, y: float) -> np.ndarray:
 
 def push_lid_open(env: ShoeboxEnv, ex: SolverExecutor) -> None:
     """Open the lid by pushing a tab up along the hinge's arc (RLBench's path, whose waypoints are not known): the
-    fingers closed, the hand level and pointing into the box, the fingertips' top edge in front of and under the
-    tab, onto its underside, then along the arc about the hinge, the hand keeping its orientation (the tab rests
-    on the fingertips' top edge all the way), to ``LID_PUSH``, past vertical, where the lid falls back onto its
-    open limit; back off along the hand and down, the fingers still closed for the transit that follows (raises
+    hand level and pointing into the box, the fingertips' top edge in front of the tab, where the fingers close
+    (the approach comes first, as in every interaction of a demonstration), then under the tab, onto its
+    underside, then along the arc about the hinge, the hand keeping its orientation (the tab rests on the
+    fingertips' top edge all the way), to ``LID_PUSH``, past vertical, where the lid falls back onto its open
+    limit; back off along the hand and down, the fingers still closed for the transit that follows (raises
     ``SolverFailed`` if the lid did not stay open). Of the two tabs and the hand's two flips about its axis it
     takes the first whose moves are all straight TCP lines."""
     state = env.task_state()
@@ -290,8 +291,9 @@ def push_lid_open(env: ShoeboxEnv, ex: SolverExecutor) -> None:
             ]
         )
     k, straight_lines = choose_feasible(ex, candidates)
-    ex.close_gripper(label="close_for_lid")
-    for move in candidates[k]:
+    for i, move in enumerate(candidates[k]):
+        if i == 1:  # in front of the tab: an approach, then the fingers close, for demos to decompose
+            ex.close_gripper(label="close_for_lid")
         collision = move.collision and not move.ignore
         ex.move(move.pose, collision=collision, linear=move.linear or straight_lines, label=move.label)
     angle = float(env.lid_angle()[0])

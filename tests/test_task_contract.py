@@ -2,10 +2,12 @@
 what is particular to it: its layout ranges, its geometry)."""
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch
 
 from manilong_ms.agents.planner import MotionPlanner
+from manilong_ms.decompose import decompose_rules
 from manilong_ms.tasks import TASKS
 from manilong_ms.tasks.base import ManiLongEnv
 from manilong_ms.tasks.registry import register_task
@@ -109,15 +111,29 @@ def test_near_misses_read_as_declared(env):
 
 
 class _ActionRecorder(gym.Wrapper):
-    """Passes every step through and keeps its action."""
+    """Passes every reset and step through and keeps each action and, after the reset and every step, what a
+    demonstration records for the rule decomposer: the finger opening and the arm's joint velocities."""
 
     def __init__(self, env):
         super().__init__(env)
-        self.actions = []
+        self.actions, self.openings, self.qvels = [], [], []
+
+    def _record(self) -> None:
+        agent = self.env.unwrapped.agent
+        self.openings.append(float(agent.gripper_opening[0]))
+        self.qvels.append(agent.robot.get_qvel()[0, :7].numpy().copy())
+
+    def reset(self, **kwargs):
+        out = self.env.reset(**kwargs)
+        self.actions, self.openings, self.qvels = [], [], []
+        self._record()
+        return out
 
     def step(self, action):
         self.actions.append(action.clone())
-        return self.env.step(action)
+        out = self.env.step(action)
+        self._record()
+        return out
 
 
 def _rebuild(env, seed: int) -> None:
@@ -129,18 +145,24 @@ def _rebuild(env, seed: int) -> None:
 @pytest.mark.slow
 def test_the_solver_solves_a_seed_and_its_actions_replay_to_the_same_end(env):
     """The solver's rate over 100 seeds is an acceptance figure (``manilong solve --episodes 100``); here it solves
-    one fixed seed, and the actions it sent, replayed from the scene rebuilt with that seed, reach the same end
-    state. Each episode rebuilds the scene (``reconfigure``): PhysX CPU keeps contact caches across plain resets,
-    after which the settling at the end of a move can take a step more or less; from a rebuilt scene the episode
-    is the same to the bit, so any difference is a real source of non-determinism (an unseeded draw in the
-    layout, say). The replay costs the episode's simulation, not its planning (the suite's budget grows with the
-    tasks); that the planner plans the same episode twice is checked once, below."""
+    one fixed seed; the rule decomposer splits its gripper and arm signals into valid phases, three per interaction
+    and at least the task's interactions (as it splits a demonstration of it); and the actions it sent, replayed
+    from the scene rebuilt with that seed, reach the same end state. Each episode rebuilds the scene
+    (``reconfigure``): PhysX CPU keeps contact caches across plain resets, after which the settling at the end of
+    a move can take a step more or less; from a rebuilt scene the episode is the same to the bit, so any
+    difference is a real source of non-determinism (an unseeded draw in the layout, say). The replay costs the
+    episode's simulation, not its planning (the suite's budget grows with the tasks); that the planner plans the
+    same episode twice is checked once, below."""
     env.reset(seed=4)
     planner = MotionPlanner.for_env(env)
     start = _movable_coordinates(env)
     recorder = _ActionRecorder(env)
     first = run_solver(recorder, 4, options=dict(reconfigure=True), planner=planner)
     assert first.success, first.failure
+    command = torch.stack(recorder.actions).reshape(len(recorder.actions), -1)[:, -1].numpy()
+    phases = decompose_rules(command, np.array(recorder.openings), np.stack(recorder.qvels)).phases
+    # a door or lid pushed with the fingers closed, or a transit with them closed, is one cycle more than RLBench's
+    assert len(phases) >= env.unwrapped.num_interactions, [(p.stage, p.start, p.end) for p in phases]
     a = _movable_coordinates(env)
     _rebuild(env, 4)
     for action in recorder.actions:
