@@ -551,6 +551,7 @@ class MotionPlanner:
         self_motion: bool = False,
         carried: tuple[str, ...] = (),
         then: sapien.Pose | None = None,
+        straight_first: bool = False,
     ) -> PlanResult:
         """Plans from the full joint vector ``qpos`` (arm + fingers) to the world-frame TCP ``target``.
 
@@ -568,6 +569,8 @@ class MotionPlanner:
         ``then``: a world-frame TCP pose the arm goes on to by a straight line without collision checking (a mug slid
         onto a spoke): the plan ends only in a configuration from which that line stays within the joint limits
         (``_line_follows``), where the configuration a plan would otherwise end in is one of many.
+        ``straight_first``: a collision-checked motion that is not ``linear`` tries the straight TCP line before the
+        screw motion, whose path curves wherever the hand turns on the way (a rope's end dragged across the table).
         """
         pose = as_pose(target)
         goal = np.hstack([pose.p, pose.q])
@@ -588,9 +591,11 @@ class MotionPlanner:
             def follows(end: np.ndarray) -> bool:
                 return then_base is None or self._line_follows(end, qpos, then_base)
 
-            line = self._plan_linear(qpos, goal_base) if linear else None
+            line = self._plan_linear(qpos, goal_base) if linear or (straight_first and collision) else None
             if line is not None and line.success and follows(line.path[-1]):
                 return line
+            if not linear:
+                line = None  # a straight line tried first falls back on every other path
             res = self.planner.plan_screw(goal, qpos.copy(), time_step=self.control_dt)
             path = self._finish_on_target(res["position"], qpos, goal_base) if res["status"] == "Success" else None
             if path is not None and self._path_ok(path, qpos) and follows(path[-1]):

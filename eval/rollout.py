@@ -45,16 +45,33 @@ def action_record(action: Action) -> dict:
     )
 
 
+def gripper_command(action: Action) -> float:
+    """The gripper action an action sends: the demo's own where it gives one (a partial opening), else fully open or
+    closed."""
+    if action.gripper_command is not None:
+        return action.gripper_command
+    return GRIPPER_OPEN_ACTION if action.gripper_open else GRIPPER_CLOSED_ACTION
+
+
 def action_motion(action: Action, gripper_open: bool, held: tuple[str, ...]) -> Motion:
     """The motion an action asks for: its pose and, while the gripper is open, its half turn about the approach
     axis (an open parallel-jaw gripper is the same after it), and its equivalents where neither can be reached;
-    collision-checked with what is held carried along (``Motion.carried``), or a straight TCP line without collision
-    checking, from another arm configuration where the one it starts from cannot make it (``Motion.self_motion``: a
-    demo's straight line repeated from a live grasp may fold the arm into itself)."""
+    collision-checked with what is held carried along (``Motion.carried``) and, while something is held, a straight
+    TCP line tried first (``Motion.straight_first``: a rope's end dragged on the table); or a straight TCP line
+    without collision checking, from another arm configuration where the one it starts from cannot make it
+    (``Motion.self_motion``: a demo's straight line repeated from a live grasp may fold the arm into itself)."""
     goals = (sapien.Pose(action.pose),) + ((sapien.Pose(action.pose @ HALF_TURN),) if gripper_open else ())
     fallbacks = tuple(sapien.Pose(p) for p in action.equivalents)
     linear = not action.collision
-    return Motion(goals, action.collision, linear, fallbacks=fallbacks, self_motion=linear, carried=held)
+    return Motion(
+        goals,
+        action.collision,
+        linear,
+        fallbacks=fallbacks,
+        self_motion=linear,
+        carried=held,
+        straight_first=bool(held),
+    )
 
 
 def crash_reason(err: Exception) -> str:
@@ -140,11 +157,8 @@ def _round(batch, executor: Executor, episodes: list[Episode], clock: Clock) -> 
             episodes[k].end(f"planner: decision_{episodes[k].result.decisions}: {plan.reason}", True)
             del actions[k]
     executor.follow({k: p.path for k, p in plans.items() if p.success})
-    switch = {
-        k: GRIPPER_OPEN_ACTION if a.gripper_open else GRIPPER_CLOSED_ACTION
-        for k, a in actions.items()
-        if a.gripper_open != (executor.gripper[k] > 0)
-    }
+    commands = {k: gripper_command(a) for k, a in actions.items()}
+    switch = {k: c for k, c in commands.items() if abs(c - executor.gripper[k]) > 1e-3}
     if switch:
         executor.set_gripper(switch)
         holding = batch.held()

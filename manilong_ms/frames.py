@@ -59,6 +59,7 @@ def demo_frames(
         qpos=demo.robot["qpos"][steps].astype(np.float32),
         gripper_open=(np.asarray(before) > GRIPPER_OPEN_ABOVE).astype(np.float32),
         action_gripper_open=(np.asarray(after) > GRIPPER_OPEN_ABOVE).astype(np.float32),
+        action_gripper_command=np.asarray(after, dtype=np.float32),
         collision=np.asarray([f["collision"] for f in demo.decisions], dtype=bool),
         step=np.arange(k, dtype=np.int64),
         num_steps=np.full(k, k, dtype=np.int64),

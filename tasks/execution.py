@@ -48,6 +48,8 @@ class Motion:
     carried: tuple[str, ...] = ()
     then: sapien.Pose | None = None
     """where the TCP goes straight on to after this motion (``MotionPlanner.plan``)"""
+    straight_first: bool = False
+    """a collision-checked motion tried as a straight TCP line first (``MotionPlanner.plan``)"""
 
 
 def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_q: np.ndarray) -> PlanResult:
@@ -57,7 +59,15 @@ def plan_to_goals(planner: MotionPlanner, qpos: np.ndarray, motion: Motion, tcp_
     reasons = []
     for goal in sorted(motion.goals, key=lambda g: -abs(float(np.dot(g.q, tcp_q)))) + list(motion.fallbacks):
         result = planner.plan(
-            qpos, goal, motion.collision, motion.linear, motion.ignore, motion.self_motion, motion.carried, motion.then
+            qpos,
+            goal,
+            motion.collision,
+            motion.linear,
+            motion.ignore,
+            motion.self_motion,
+            motion.carried,
+            motion.then,
+            motion.straight_first,
         )
         if result.success:
             return result

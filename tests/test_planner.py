@@ -234,7 +234,29 @@ def test_a_sequence_checked_before_it_is_made_plans_each_move_with_the_held_obje
 def test_a_rollout_carries_what_the_gripper_holds():
     action = Action(pose=np.eye(4), gripper_open=False, collision=True, demo_step=0)
     motion = action_motion(action, gripper_open=False, held=("cup",))
-    assert motion.carried == ("cup",) and motion.ignore == ()
+    assert motion.carried == ("cup",) and motion.ignore == () and motion.straight_first
+    assert not action_motion(action, gripper_open=True, held=()).straight_first
+
+
+def test_straight_first_makes_a_turning_move_a_straight_line_where_the_screw_curves(planner, env):
+    """A 25 cm move low over the table with the hand turning 80 degrees on the way (a rope's end dragged into its
+    zone): the screw motion's TCP path bows out of the line between the two poses, the straight line first does
+    not, and both are collision-checked plans that reach the goal."""
+    start = sapien.Pose([0.0, -0.12, 0.03], top_down_quat(0.2))
+    ex = SolverExecutor(env, planner)
+    assert ex.move(start, label="start").success
+    goal = sapien.Pose([-0.05, 0.12, 0.03], top_down_quat(0.2 + np.radians(80)))
+    line = goal.p - start.p
+
+    def bow(result) -> float:  # the TCP's largest distance from the start-goal line, m
+        points = np.array([_tcp_world(env, planner, np.hstack([q, _qpos(env)[7:]])).p for q in result.path])
+        rel = points - start.p
+        return float(np.linalg.norm(rel - np.outer(rel @ line / (line @ line), line), axis=1).max())
+
+    screw = planner.plan(_qpos(env), goal)
+    straight = planner.plan(_qpos(env), goal, straight_first=True)
+    assert screw.success and straight.success and straight.method == "linear", (screw.method, straight.method)
+    assert bow(straight) < 0.003 < bow(screw), (bow(straight), bow(screw))
 
 
 def test_executor_raises_solver_failed_with_label(env, planner):

@@ -34,6 +34,9 @@ class Action:
     collision: bool
     demo_step: int | None = None
     """the demo decision frame the action was derived from (diagnostics)"""
+    gripper_command: float | None = None
+    """the gripper action to send (normalised, 1 fully open, -1 closed) where the demo's differs from fully open or
+    closed: SetupChess's fingers open 4 cm to come down between pieces; None: fully open or closed"""
     equivalents: tuple[np.ndarray, ...] = ()
     """TCP poses (4, 4) that put the held object where ``pose`` does, or grip the object about to be grasped as
     ``pose`` does, turned about its axis of symmetry (``turned_about_object``), tried in order where ``pose`` cannot

@@ -124,6 +124,7 @@ class OraclePolicy(Policy):
             collision=collision,
             demo_step=k,
             equivalents=equivalents,
+            gripper_command=float(self.table["action_gripper_command"][k]),
         )
         self.hand_turn.executed(action)
         return action

@@ -25,4 +25,5 @@ class ReplayPolicy(Policy):
             gripper_open=bool(self.demo["action_gripper_open"][k] > 0.5),
             collision=bool(self.demo["collision"][k]),
             demo_step=k,
+            gripper_command=float(self.demo["action_gripper_command"][k]),
         )

@@ -289,5 +289,7 @@ def solve_straighten_rope(env: StraightenRopeEnv, ex) -> None:
         top_down_grasp(ex, [*pose.p[:2], GRASP_Z], yaw, ABOVE_Z, name)
         goal = aim_held(ex, end, [*target, SEGMENT_HALF[2]])
         goal[2] = GRASP_Z
-        ex.move(top_down_grasps(goal, yaw), linear=True, collision=False, label=f"drag_{name}")
+        # checked against the table: a planned move in a demo is relative to where it leads (the zone), not to the
+        # gripper, when a policy repeats it
+        ex.move(top_down_grasps(goal, yaw), linear=True, label=f"drag_{name}")
         release_and_retreat(ex, [0.0, 0.0, LIFT], name)
