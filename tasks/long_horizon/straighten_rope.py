@@ -26,7 +26,7 @@ from manilong_ms.tasks.skills import aim_held, release_and_retreat, top_down_gra
 
 ZONE_HALF = (0.05, 0.03)  # RLBench's detectors: 10 cm across the rope, 6 cm along it
 ZONE_TOP = 0.018  # a segment's centre above this is not in its zone (lifted)
-ZONE_GAP = 0.37  # between the zone centres: 1.4 cm less than the straight rope, as RLBench's 0.388 against 0.40
+ZONE_GAP = 0.37  # between the zone centres: 1.4 cm less than the straight rope's end centres (RLBench: 0.4 cm more)
 ZONE_FRAME = (0.002, 0.004)  # half width and half height of the bars outlining a zone (visual only)
 TASK_CENTRE_LOW, TASK_CENTRE_HIGH = (-0.12, -0.04), (-0.02, 0.04)
 TASK_YAW = math.pi / 6  # the zones' axis within +-30 degrees of the y axis, the tail's zone on either side
