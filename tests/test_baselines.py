@@ -11,7 +11,7 @@ from manilong_ms.datasets import env_and_planner
 from manilong_ms.decompose import keyframes
 from manilong_ms.demos import DemoError, load_demo
 from manilong_ms.eval.protocol import Protocol
-from manilong_ms.eval.rollout import run_episode
+from manilong_ms.eval.rollout import gripper_command, run_episode
 from manilong_ms.geometry import HALF_TURN, axis_turn, pose_matrix, yaw_shift
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
@@ -236,3 +236,15 @@ def test_imop_steps_through_the_keyframes_in_order_and_then_stops(demos):
     steps = [imop.act(obs).demo_step for _ in range(len(frames) - 1)]
     assert steps == list(range(len(frames) - 1))
     assert imop.act(obs) is None
+
+
+def test_the_policies_send_the_demos_own_gripper_command(demos):
+    """A demo that opens the fingers part way (SetupChess's 4 cm) is repeated with that opening, not a full one: the
+    demo's open commands scaled to 0.2 reach the replay policy's actions and what the rollout sends."""
+    demo = load_demo(demos[STACK])
+    commands = demo.robot["gripper_command"]
+    demo.robot["gripper_command"] = np.where(commands > 0, 0.2, commands).astype(commands.dtype)
+    replay = ReplayPolicy()
+    replay.reset(demo)
+    sent = [gripper_command(a) for a in iter(lambda: replay.act(None), None)]
+    assert set(np.round(sent, 3)) == {0.2, -1.0}
