@@ -591,11 +591,13 @@ class MotionPlanner:
             def follows(end: np.ndarray) -> bool:
                 return then_base is None or self._line_follows(end, qpos, then_base)
 
-            line = self._plan_linear(qpos, goal_base) if linear or (straight_first and collision) else None
+            if straight_first and collision and not linear:  # falls back on every other path
+                first = self._plan_linear(qpos, goal_base)
+                if first.success and follows(first.path[-1]):
+                    return first
+            line = self._plan_linear(qpos, goal_base) if linear else None
             if line is not None and line.success and follows(line.path[-1]):
                 return line
-            if not linear:
-                line = None  # a straight line tried first falls back on every other path
             res = self.planner.plan_screw(goal, qpos.copy(), time_step=self.control_dt)
             path = self._finish_on_target(res["position"], qpos, goal_base) if res["status"] == "Success" else None
             if path is not None and self._path_ok(path, qpos) and follows(path[-1]):
