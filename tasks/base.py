@@ -154,6 +154,20 @@ class ManiLongEnv(BaseEnv):
         symmetry = cls.symmetry(name)
         return symmetry[0] if symmetry is not None and symmetry[1] == "z" else None
 
+    layout_spins: ClassVar[tuple[str, ...]] = ()
+    """symmetric objects (names or fnmatch patterns) whose turn about their symmetry axis the layout sets with the
+    rest of the scene (a chess piece stands turned as on its home square, with the board): their true pose, not the
+    symmetric equivalent nearest the demo's, says how the scene round them moved (``region_symmetry``)"""
+
+    @classmethod
+    def region_symmetry(cls, name: str) -> tuple[int, str] | None:
+        """The symmetry the oracle leaves out of ``name``'s ground-truth motion when it carries an action relative to
+        it: ``symmetry``, none for an object of ``layout_spins``. For a piece beside the square a placement goes to,
+        the equivalent nearest the demo's pose, a quarter turn off the board's, put the target a square or two away."""
+        if any(fnmatch.fnmatchcase(name, pattern) for pattern in cls.layout_spins):
+            return None
+        return cls.symmetry(name)
+
     hidden_at_reset: ClassVar[tuple[str, ...]] = ()
     """objects (segment names) the camera rig cannot see at reset: inside a closed appliance (the oven's rack and
     the tray on it)"""

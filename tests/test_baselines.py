@@ -19,6 +19,7 @@ from manilong_ms.policy import policy_factory
 from manilong_ms.policy.imop import ImopPolicy, keyframe_decisions
 from manilong_ms.policy.oracle import MIN_PAIRS, OraclePolicy, symmetric_equivalent
 from manilong_ms.policy.replay import ReplayPolicy
+from manilong_ms.tasks import TASKS
 
 STACK, DRAWER = "ManiLong-StackBlocks-v1", "ManiLong-PutItemInDrawer-v1"
 
@@ -137,6 +138,34 @@ def test_the_oracle_pose_follows_a_rigid_motion_of_the_scene(demos):
     stripped = dataclasses.replace(demo, decisions=frames)
     with pytest.raises(DemoError, match="object poses"):
         OraclePolicy().reset(stripped)
+
+
+@pytest.mark.slow
+def test_a_symmetric_region_keeps_its_true_turn_where_the_layout_sets_it(demos, monkeypatch):
+    """Turn the scene by 0.6 rad plus a quarter turn: the cube the open hand goes to looks as it did turned by 0.6
+    rad, so the oracle's hand turns by 0.6 rad over it; where the task says the layout sets the cubes' turn with
+    the scene (``layout_spins``: a chess piece beside its home square), the hand turns with the whole scene."""
+    demo = load_demo(demos[STACK])
+    k = [f["label"] for f in demo.decisions].index("above_cube_1")
+    T = yaw_shift(
+        torch.tensor([0.6 + np.pi / 2], dtype=torch.float64), torch.tensor([[0.05, -0.03]], dtype=torch.float64)
+    )
+    T = T[0].numpy()
+    oracle = OraclePolicy()
+    oracle.reset(demo)
+    demo_action = oracle.table["action"][k].double().numpy()
+    poses = {}
+    for spins in ((), ("target_cube_*",)):
+        monkeypatch.setattr(TASKS[STACK], "layout_spins", spins)
+        oracle.reset(demo)
+        oracle.decision = k
+        poses[spins] = oracle.act(*_moved_scene(demo, oracle, k, T)).pose
+    quarter = np.eye(4)
+    quarter[:2, :2] = [[0.0, 1.0], [-1.0, 0.0]]  # a quarter turn back about the vertical
+    for spins, turn in (((), quarter @ T), (("target_cube_*",), T)):
+        expected = turn @ demo_action
+        assert np.abs(poses[spins][:3, 3] - (T @ demo_action)[:3, 3]).max() < 2e-3, "over the cube either way"
+        assert np.allclose(poses[spins][:3, :3], expected[:3, :3], atol=0.02), spins  # a quarter turn: 1
 
 
 def test_the_oracle_forgets_the_hands_offset_only_where_a_new_grasp_starts(demos):

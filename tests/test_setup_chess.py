@@ -18,6 +18,7 @@ from manilong_ms.tasks.long_horizon.setup_chess import (
     CENTRE,
     HOME,
     NUM_DISPLACED,
+    NUM_VARIATIONS,
     TURN,
     SetupChessEnv,
     required_height,
@@ -84,17 +85,21 @@ def test_piece_kinds_have_rlbenchs_heights_and_footprint_and_distinct_shapes(env
         assert len(body.collision_shapes) == len(kind.all_parts)
 
 
-def test_sampled_layouts_displace_three_pieces_onto_the_centre_ranks_within_reach():
+def test_sampled_layouts_displace_the_variations_three_pieces_onto_the_centre_ranks_within_reach():
     b = 2000
     torch.manual_seed(0)
-    yaw, local = sample_layout(b)
+    variation = torch.arange(b) % NUM_VARIATIONS
+    yaw, local = sample_layout(variation)
     quarter = torch.round(yaw / (math.pi / 2))
     assert (yaw - quarter * math.pi / 2).abs().max() <= BOARD_YAW_JITTER + 1e-6
     assert set((quarter % 4).long().tolist()) == {0, 1, 2, 3}, "either colour near, far, left or right"
     off = (local - HOME).abs().amax(-1) > 1e-6  # (b, 32)
-    assert off.sum(-1).tolist() == [NUM_DISPLACED] * b, "the single variation: three displaced pieces"
-    assert len(SetupChessEnv.variation_names) == 1 and SetupChessEnv.num_interactions == 3 * NUM_DISPLACED
-    assert off.any(0).all(), "every piece gets displaced"
+    assert off.sum(-1).tolist() == [NUM_DISPLACED] * b, "three displaced pieces in every variation"
+    assert SetupChessEnv.num_interactions == 3 * NUM_DISPLACED
+    for v, names in enumerate(SetupChessEnv.variation_names):
+        shown = {PIECES[k].name for k in off[variation == v].nonzero()[:, 1].tolist()}
+        assert shown == set(names.split("+")), f"variation {v} displaces its own three pieces and no others"
+    assert {PIECES[k].group for k in off.nonzero()[:, 1].tolist()} == {p.group for p in PIECES}, "every kind moves"
     moved = local[off].reshape(b, NUM_DISPLACED, 3)
     on_centre = (moved[:, :, None] - CENTRE).abs().amax(-1) < 1e-6  # (b, 3, 16)
     assert on_centre.any(-1).all() and on_centre.any(1).any(0).all(), "on the 16 centre squares, all used"

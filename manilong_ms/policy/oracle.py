@@ -12,12 +12,12 @@ ManiLong-Shot follows too):
 - a planned, collision-checked motion is relative to its invariant region: the segment of frame k nearest to
   where the interaction it leads to happens (the TCP of the next gripper-only frame, when only motions without
   collision checking lie between; otherwise A_k itself), leaving out what the gripper holds and the static table,
-  ground and background. Its ground-truth
-  correspondences pair each demo region point with the live point of the same object that the true object motion
-  T = P_live P_k^-1 brings it nearest to (mutual nearest neighbours within ``RADIUS``); the weighted Procrustes of
-  those pairs (``geometry.pose_from_correspondence``, as the matcher's) gives the live pose. When the live cloud
-  shows too little of the object (fewer than ``MIN_PAIRS`` pairs, or pairs along a strip: ``MIN_SPREAD``) the true
-  motion T is used directly. While the
+  ground and background. Its ground-truth correspondences pair each demo region point with the live point of the
+  same object that the true object motion T = P_live P_k^-1 brings it nearest to (mutual nearest neighbours within
+  ``RADIUS``; P_live turned about a symmetric object's axis to the equivalent nearest P_k, except for the task's
+  ``layout_spins``); the weighted Procrustes of those pairs (``geometry.pose_from_correspondence``, as the
+  matcher's) gives the live pose. When the live cloud shows too little of the object (fewer than ``MIN_PAIRS``
+  pairs, or pairs along a strip: ``MIN_SPREAD``) the true motion T is used directly. While the
   gripper holds an object, the pose also corrects for where that object sits in the live grasp against the demo's
   (the true counterpart of the positioning network): the held object, not the TCP, is brought to its demo pose
   relative to the region.
@@ -94,6 +94,7 @@ class OraclePolicy(Policy):
             )
         self.demo, self.table, self.decision = demo, demo_table(demo), 0
         self.symmetry = get_task(demo.task_id).symmetry
+        self.region_symmetry = get_task(demo.task_id).region_symmetry
         self.grip_axis = get_task(demo.task_id).grip_axis
         self.carry = carried_by(self.table)
         self.hand_turn = HandTurn()
@@ -187,7 +188,7 @@ class OraclePolicy(Policy):
         frame = self.demo.decisions[k]
         name = self.region(k, set(seg.poses))
         demo_pose = pose_array_matrix(frame["poses"][name])
-        live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), demo_pose, self.symmetry(name))
+        live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), demo_pose, self.region_symmetry(name))
         motion = live @ np.linalg.inv(demo_pose)
         demo_ids = [i for i, (n, _) in self.demo.id_map.items() if n == name]
         live_ids = [i for i, (n, _) in seg.id_map.items() if n == name]

@@ -31,6 +31,10 @@ from manilong_ms.tasks.skills import Move, aim_held, choose_feasible, go, lift, 
 from manilong_ms.tasks.solver import SolverFailed
 
 NUM_DISPLACED = 3  # the paper's 9 interactions: RLBench's variation 2
+NUM_VARIATIONS = 16
+DISPLACED = tuple((v, (v + 13) % 32, (v + 23) % 32) for v in range(NUM_VARIATIONS))
+"""per variation, the indices (in ``PIECES``) of the three pieces it displaces: one of white's first 16 (a back-rank
+piece or a pawn) with two more spread over both sides, so that every kind and colour is displaced somewhere"""
 CENTRE_RANKS = (3, 4)  # ranks 4 and 5, RLBench's y = -0.0718 + 0.04789 dy, dy 1..2
 BOARD_X = -0.07  # the board's centre, 0.38 m in front of the robot's base
 BOARD_TOP = 2 * BOARD_HALF[2]  # the board lies on the table
@@ -103,27 +107,33 @@ class SetupChessEnv(ManiLongEnv):
 
     RLBench's variations displace 1, 2 or 3 pieces (3, 6 or 9 interactions); the paper counts the task as LH-2
     with 9, the count the registry requires of an LH-2 task, and a one-shot demonstration's variation is drawn by
-    its seed and kept by its evaluation layouts. So the task has one variation, RLBench's variation 2: three
-    displaced pieces, which is what the paper's 9 interactions are.
+    its seed and kept by its evaluation layouts. So every variation displaces three pieces (RLBench's variation
+    2, the paper's 9 interactions). RLBench draws which three on every reset; here the variation fixes them
+    (``DISPLACED``, 16 variations, named by the pieces) and a reset draws only their squares and the board's
+    yaw. A demonstration of other pieces than the evaluation layout displaces would not show which piece goes
+    where: a one-shot policy, the oracle included, reproduces the demonstrated interactions with the objects
+    it shows.
 
     Deviations from RLBench: the board turns by a quarter turn plus at most 22.5 deg either way (RLBench: any
     yaw), its centre 0.38 m in front of the xArm7's base: so every square stays between 0.16 and 0.61 m from the
     base (the xArm7 reaches about 0.69 m top-down at the height a piece is carried) and the board's edge 0.1 m
     or more from the base's axis; a corner turned to the robot would bring the nearest squares to 0.14 m and the
     board's corner to 2 cm of the base's side. Either colour's back rank may be the one nearest the robot, to its
-    left or right, or the far one. Two pieces that look the same (the same colour and kind: pawns, rooks,
-    knights and bishops of one colour) may stand on each other's squares: RLBench's detectors are per piece, but
-    such pieces cannot be told apart (not in a point cloud, not on a real board), and the position they make is
-    the same. The pieces are a square base, a narrower round body and a top (RLBench's are 3.6 cm cuboids), and
-    the fingers open 4 cm (``OPEN_ACTION``; 8 cm elsewhere): a 4.8 cm square leaves 1.2 cm between two bases and
-    the fingers are 1.5 cm thick, so at a home square they come down between the bodies, closing across a
-    diagonal of the square, with the hand above the pieces they pass (``required_height``). "Grasped" also wants
-    the piece between the fingers (``pieces_grasped``).
+    left or right, or the far one. Two pieces that look the same (the same colour and kind: pawns, rooks, knights
+    and bishops of one colour) may stand on each other's squares: RLBench's detectors are per piece, but such pieces
+    cannot be told apart (not in a point cloud, not on a real board), and the position they make is the same. A
+    piece looks the same turned by a quarter turn (``symmetries``), but it stands turned as at home, with the board
+    (``layout_spins``). The pieces are a square base, a narrower round body and a top (RLBench's are 3.6 cm
+    cuboids), and the fingers open 4 cm (``OPEN_ACTION``; 8 cm elsewhere): a 4.8 cm square leaves 1.2 cm between two
+    bases and the fingers are 1.5 cm thick, so at a home square they come down between the bodies, closing across a
+    diagonal of the square, with the hand above the pieces they pass (``required_height``). "Grasped" also wants the
+    piece between the fingers (``pieces_grasped``).
 
     **Randomizations:**
     - the board's yaw: k pi/2 + u, k uniform in 0..3, u uniform in [-pi/8, pi/8]; its centre at (-0.07, 0);
-    - three distinct pieces, uniform among the 32, stand on three distinct squares drawn uniformly from the 16 of
-      ranks 4 and 5 (RLBench's), turned as at home; the other 29 stand on their home squares.
+    - the variation's three pieces (``DISPLACED``) stand on three distinct squares drawn uniformly from the 16 of
+      ranks 4 and 5 (RLBench's), turned as at home; the other 29 stand on their home squares; the variation is
+      uniform among the 16 unless fixed.
 
     **Success Conditions:**
     - every piece stands upright (within 20 deg) on the board (its bottom within 5 mm of the board's top) with
@@ -135,9 +145,10 @@ class SetupChessEnv(ManiLongEnv):
 
     level = "LH-2"
     num_interactions = 9
-    variation_names = ("three_pieces_displaced",)
+    variation_names = tuple("+".join(PIECES[k].name for k in ks) for ks in DISPLACED)
     symmetries = {"*_pawn_?": 4, "*_rook_?": 4, "*_bishop_?": 4, "*_queen": 4, "*_king": 2}
     interchangeable = tuple(f"{c}_{k}_?" for c in ("white", "black") for k in ("pawn", "rook", "knight", "bishop"))
+    layout_spins = ("*",)
 
     def _load_task(self, options: dict):
         self.board = build_board(self.scene, "chess_board")
@@ -148,7 +159,7 @@ class SetupChessEnv(ManiLongEnv):
 
     def _initialize_task(self, env_idx: torch.Tensor, options: dict):
         b = len(env_idx)
-        yaw, local = sample_layout(b, self.device)
+        yaw, local = sample_layout(self.variation[env_idx], self.device)
         board = Pose.create_from_pq(torch.tensor([BOARD_X, 0.0, BOARD_TOP]).expand(b, -1), yaw_quat(yaw))
         self.board.set_pose(board)
         world = points_to_world(board, local)
@@ -325,15 +336,18 @@ class SetupChessEnv(ManiLongEnv):
         )
 
 
-def sample_layout(b: int, device: torch.device | str | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """``b`` layouts: the board's yaw (b,), k pi/2 + u (k uniform in 0..3, u in [-``BOARD_YAW_JITTER``,
-    ``BOARD_YAW_JITTER``]), and every piece's origin in the board frame (b, 32, 3): on its home square, but for
-    ``NUM_DISPLACED`` distinct pieces on as many distinct squares of the centre ranks, all drawn uniformly (on
-    the CPU, with the layout tables; returned on ``device``)."""
+def sample_layout(
+    variation: torch.Tensor, device: torch.device | str | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A layout per ``variation`` (b,): the board's yaw (b,), k pi/2 + u (k uniform in 0..3, u in
+    [-``BOARD_YAW_JITTER``, ``BOARD_YAW_JITTER``]), and every piece's origin in the board frame (b, 32, 3): on its
+    home square, but for the variation's three pieces (``DISPLACED``) on three distinct squares of the centre
+    ranks drawn uniformly (on the CPU, with the layout tables; returned on ``device``)."""
     cpu = torch.device("cpu")
+    b = len(variation)
     yaw = torch.randint(0, 4, (b,), device=cpu) * (math.pi / 2) + (torch.rand(b, device=cpu) * 2 - 1) * BOARD_YAW_JITTER
     local = HOME.expand(b, -1, -1).clone()
-    displaced = torch.rand(b, len(PIECES), device=cpu).argsort(-1)[:, :NUM_DISPLACED]
+    displaced = torch.tensor(DISPLACED)[variation.cpu()]
     squares = torch.rand(b, len(CENTRE), device=cpu).argsort(-1)[:, :NUM_DISPLACED]
     local[torch.arange(b)[:, None], displaced] = CENTRE[squares]
     return yaw.to(device), local.to(device)
