@@ -4,8 +4,13 @@ and the solver moves both tasks make (push the lid open by a tab, pick a shoe up
 down in a slot).
 
 **Layout** (box frame, see ``assets/shoebox.py``). The box stands with its front towards the robot, its centre
-uniformly in x in [0.0, 0.06], y in [-0.02, 0.02], its yaw uniform in [-pi/8, pi/8] (RLBench's base yaw range;
-RLBench's position is not known). The xArm7 reaches about 0.65 m with the hand pointing down: the box's front is
+uniformly in x in [0.0, 0.06], y in [-0.02, 0.02], its yaw uniform in [-pi/8, -4 deg] (``BOX_TURN``; RLBench's base
+yaw range is [-pi/8, pi/8], its position is not known). The hand that pushes a tab points into the box, level with
+its top, and no arm configuration puts it there without meeting itself where it points within about 9 deg of the
+line from the robot's base: the left tab (+y) once the box turns anticlockwise by 1-6 deg (by where it stands), the
+right one likewise clockwise. The solver takes the left tab when it can, and a policy repeating a demo repeats the
+demo's tab; turned only clockwise, the left tab is in reach in every layout (60 of 60 sampled, with the whole push;
+turned either way, 18 of 30). The xArm7 reaches about 0.65 m with the hand pointing down: the box's front is
 0.33-0.39 m from the robot's base axis, near enough for the far shoe's slot beside the box to be reached at the
 largest yaws (at x 0.1 the hand could not lift it) and far enough for a tab to be pushed along its whole arc
 (nearer, the arm cannot fold to reach under it). Slots:
@@ -53,6 +58,8 @@ from manilong_ms.tasks.solver import SolverExecutor, SolverFailed
 BOX_XY = (0.03, 0.0)
 BOX_XY_RANGE = (0.03, 0.02)  # half widths of the uniform box position
 BOX_YAW = math.pi / 8
+BOX_TURN = (math.radians(4), BOX_YAW)
+"""the box turns clockwise (seen from above) by an angle uniform in this range"""
 IN_BOX = ((0.0, 0.052, 0.0), (0.0, -0.052, math.pi))
 """the slots in the box: (x, y, yaw) in the box frame of shoe 1 (the left shoe) and shoe 2 (head to toe)"""
 ON_TABLE = ((-0.06, 0.31, math.pi / 2), (-0.06, -0.31, -math.pi / 2))
@@ -100,7 +107,9 @@ class ShoeboxEnv(ManiLongEnv):
     def _place_box(self, b: int) -> Pose:
         """Puts the box of the ``b`` envs being reset at a sampled pose, lid closed, at rest; returns the poses."""
         xy = torch.tensor(BOX_XY) + (2 * torch.rand(b, 2) - 1) * torch.tensor(BOX_XY_RANGE)
-        pose = Pose.create_from_pq(torch.cat([xy, torch.zeros(b, 1)], -1), yaw_quat((2 * torch.rand(b) - 1) * BOX_YAW))
+        pose = Pose.create_from_pq(
+            torch.cat([xy, torch.zeros(b, 1)], -1), yaw_quat(-torch.empty(b).uniform_(*BOX_TURN))
+        )
         self.box.set_pose(pose)
         self.box.set_qpos(torch.zeros(b, 1))
         self.box.set_qvel(torch.zeros(b, 1))

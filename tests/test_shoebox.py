@@ -36,7 +36,7 @@ from manilong_ms.tasks.base import points_in_frame, points_to_world
 from manilong_ms.tasks.long_horizon.put_shoes_in_box import TABLE_XY_RANGE, TABLE_YAW_RANGE
 from manilong_ms.tasks.long_horizon.take_shoes_out_of_box import BOX_SLOT_RANGE, BOX_SLOT_YAW
 from manilong_ms.tasks.sampling import yaw_of
-from manilong_ms.tasks.shoebox_scene import BOX_XY, BOX_XY_RANGE, BOX_YAW, IN_BOX, ON_TABLE, OUT_TOP, OUT_X, OUT_Y
+from manilong_ms.tasks.shoebox_scene import BOX_TURN, BOX_XY, BOX_XY_RANGE, IN_BOX, ON_TABLE, OUT_TOP, OUT_X, OUT_Y
 
 HAND_HALF_LENGTH = 0.104  # the hand's reach either side of the TCP along its closing axis (its collision mesh)
 FINGER = 0.015  # a finger's thickness along the closing axis
@@ -126,7 +126,10 @@ def test_the_shoes_start_on_the_table_beside_the_box_within_the_ranges(env):
         env.reset(seed=seed)
         box = u.box.pose
         p, yaw = box.p[0].numpy(), yaw_of(box.q[0].numpy())
-        assert all(abs(p[i] - BOX_XY[i]) <= BOX_XY_RANGE[i] + 1e-6 for i in (0, 1)) and abs(yaw) <= BOX_YAW + 1e-6
+        assert (
+            all(abs(p[i] - BOX_XY[i]) <= BOX_XY_RANGE[i] + 1e-6 for i in (0, 1))
+            and BOX_TURN[0] - 1e-6 <= -yaw <= BOX_TURN[1] + 1e-6
+        )
         for k, (x, y, slot_yaw) in enumerate(ON_TABLE):
             local = points_in_frame(box, u.shoes[k].pose.p[:, None])[0, 0].numpy()
             assert abs(local[0] - x) <= TABLE_XY_RANGE[0] + 1e-5 and abs(local[1] - y) <= TABLE_XY_RANGE[1] + 1e-5

@@ -31,8 +31,9 @@ class PutShoesInBoxEnv(ShoeboxEnv):
     by side in the box with the hand between its walls.
 
     **Randomizations:**
-    - the box: its centre uniformly in x in [0.0, 0.06], y in [-0.02, 0.02], its yaw in [-pi/8, pi/8]
-      (RLBench's yaw range; the position range keeps the lid's arc and the far shoe within the xArm7's reach);
+    - the box: its centre uniformly in x in [0.0, 0.06], y in [-0.02, 0.02], its yaw in [-pi/8, -4 deg] (RLBench's
+      is [-pi/8, pi/8]; turned only clockwise, the lid's left tab can always be pushed; the position range keeps the
+      lid's arc and the far shoe within the xArm7's reach);
     - the shoes, lying on the table either side of the box (box frame: 6 cm to the front of its centre, 0.31 m
       to each side, length along its width, toes pointing away from it), each shifted uniformly by up to 2 cm
       along the box's depth and 1.5 cm along its width and turned by up to 15 deg (RLBench does not resample

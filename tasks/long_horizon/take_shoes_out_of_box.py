@@ -34,8 +34,9 @@ class TakeShoesOutOfBoxEnv(ShoeboxEnv):
     box's side walls to grasp a shoe across its middle (about 1 cm clear of the wall).
 
     **Randomizations:**
-    - the box: its centre uniformly in x in [0.0, 0.06], y in [-0.02, 0.02], its yaw in [-pi/8, pi/8] (RLBench's
-      yaw range; the position range keeps the lid's arc and the table beside the box within the xArm7's reach);
+    - the box: its centre uniformly in x in [0.0, 0.06], y in [-0.02, 0.02], its yaw in [-pi/8, -4 deg] (RLBench's
+      is [-pi/8, pi/8]; turned only clockwise, the lid's left tab can always be pushed; the position range keeps the
+      lid's arc and the table beside the box within the xArm7's reach);
     - the shoes, lying side by side, head to toe, in the box (their length along its depth, 5.2 cm either side of
       its centre line), each shifted uniformly by up to 4 mm and turned by up to 3 deg (the box's inner depth
       leaves them 1.25 cm at either end; RLBench does not resample them).
