@@ -12,6 +12,10 @@ from mani_skill.utils.structs.actor import Actor
 CUBE_FRICTION = 1.0
 UPRIGHT = [math.cos(math.pi / 4), 0.0, -math.sin(math.pi / 4), 0.0]  # turns a SAPIEN cylinder's x axis onto z
 PART_SEPARATOR = "#"  # per-env parts of a merged actor are named "<name>#<env index>"
+MARK_BAR = (0.002, 0.004)
+"""half width and half height of a visual-only bar marking a place on the table: 8 mm tall, so that the point
+cloud keeps it (it takes what lies within ``PointCloudConfig.table_clearance``, 5 mm, of the table top for the
+table)"""
 
 
 def build_cube(scene: ManiSkillScene, name: str, half_size: float, mass: float, color=(0.5, 0.5, 0.5)) -> Actor:
@@ -47,3 +51,18 @@ def set_color(actor: Actor, env_idx: torch.Tensor, rgb: torch.Tensor) -> None:
         for shape in render.render_shapes:
             for part in shape.parts if hasattr(shape, "parts") else [shape]:
                 part.material.set_base_color([*color, 1.0])
+
+
+def outline_bars(
+    half: tuple[float, float], centre: tuple[float, float] = (0.0, 0.0), sides: str = "xy"
+) -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
+    """(centre, half size) of ``MARK_BAR`` bars standing on the table just outside a rectangle of half sizes
+    ``half`` about ``centre``: along its two sides at -y and +y ("y" in ``sides``, corners included) and its two at
+    -x and +x ("x")."""
+    (hx, hy), (w, h), (cx, cy) = half, MARK_BAR, centre
+    bars = []
+    if "y" in sides:
+        bars += [((cx, cy + sy * (hy + w), h), (hx + 2 * w, w, h)) for sy in (-1, 1)]
+    if "x" in sides:
+        bars += [((cx + sx * (hx + w), cy, h), (w, hy, h)) for sx in (-1, 1)]
+    return bars

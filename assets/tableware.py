@@ -156,12 +156,21 @@ def build_holder(scene: ManiSkillScene, name: str = "holder") -> Actor:
     return builder.build_kinematic(name=name)
 
 
-def build_place_mat(scene: ManiSkillScene, outlines: list[tuple[tuple[float, float], tuple[float, float]]]) -> Actor:
+def build_place_mat(
+    scene: ManiSkillScene,
+    outlines: list[tuple[tuple[float, float], tuple[float, float]]],
+    bars: list[tuple[tuple[float, float, float], tuple[float, float, float]]],
+) -> Actor:
     """A kinematic, visual-only mat (no collision shapes: it is drawn on the table) of thin pale rectangles, one
-    per detector: ``outlines`` are (centre xy, half size xy) in the mat's frame."""
+    per detector (``outlines``: centre xy, half size xy, in the mat's frame), and darker bars standing on the table
+    (``bars``: centre, half size; ``primitives.outline_bars``) that the point cloud keeps, where the rectangles
+    are too thin for it."""
     builder = scene.create_actor_builder()
     look = sapien.render.RenderMaterial(base_color=[0.9, 0.8, 0.55, 1.0])
     for (x, y), (hx, hy) in outlines:
         builder.add_box_visual(sapien.Pose([x, y, 0.0002]), (hx, hy, 0.0002), material=look)
+    edge = sapien.render.RenderMaterial(base_color=[0.75, 0.6, 0.3, 1.0])
+    for centre, half in bars:
+        builder.add_box_visual(sapien.Pose(centre), half, material=edge)
     builder.initial_pose = sapien.Pose()
     return builder.build_kinematic(name="place_mat")

@@ -1,6 +1,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+import sapien
 
 from manilong_ms.observation import Observation
 from manilong_ms.tasks import TASKS
@@ -47,6 +48,20 @@ def test_every_task_object_is_seen(env, captured):
     hidden = set(base.hidden_at_reset)
     assert hidden <= movable, f"declared hidden but not in the scene: {hidden - movable}"
     assert len(movable - seen - hidden) <= 1, f"not seen: {movable - seen}"
+
+
+def test_every_mark_on_the_table_is_seen(env, captured):
+    """An actor with no collision shape (a zone's outline, a place mat) is there to be seen: the point cloud keeps it,
+    unless the task declares it hidden. A mark flatter than the table clearance is not (SetTheTable's flat mat left
+    the oracle placing the plate relative to a knife still on its holder)."""
+    base = env.unwrapped
+    marks = set()
+    for name, actor in base.scene.actors.items():
+        body = actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidBaseComponent)
+        if body is None or not body.collision_shapes:
+            marks.add(name)
+    seen = {captured.id_map[int(i)][0] for i in np.unique(captured.seg[0].numpy())}
+    assert marks - set(base.hidden_at_reset) <= seen, f"marks the point cloud misses: {marks - seen}"
 
 
 def test_observation_carries_no_segmentation(env):

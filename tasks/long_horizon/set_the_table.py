@@ -13,6 +13,7 @@ from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.pose import Pose
 
 from manilong_ms.agents.planner import Box
+from manilong_ms.assets.primitives import outline_bars
 from manilong_ms.assets.tableware import (
     GLASS_HEIGHT,
     GLASS_RADIUS,
@@ -45,6 +46,8 @@ DETECTORS = dict(
     glass=(-0.15, 0.17),  # "just above" knife and spoon, from the diner: towards the robot
 )
 DETECTOR_HALF = dict(plate=0.05, fork=0.04, knife=0.04, spoon=0.04, glass=0.04)  # xy half sizes
+MARKED = ("glass", "fork", "knife", "spoon")
+"""the outlines whose sides along x stand as bars (``outline_bars``): the plate covers its own outline"""
 DETECTOR_TOP = 0.08  # an item's centre must be below this (and above the table)
 ALIGN = math.radians(30)  # cutlery within this of the setting's x axis (either way round)
 UPRIGHT_COS = math.cos(math.radians(30))  # the glass's axis within 30 degrees of vertical
@@ -115,7 +118,10 @@ class SetTheTableEnv(ManiLongEnv):
     and lies on the table 25 cm nearer the robot. Items standing in slots would need the cutlery turned from
     upright to flat on the way, which a top-down parallel grasp cannot do. The place mat draws the five
     detectors' outlines on the table (visual only, no collision): RLBench's detectors are invisible, but here
-    the setting moves and a policy must see where it is.
+    the setting moves and a policy must see where it is. The outlines are flat, below the 5 mm over the table that
+    the point cloud leaves out, so the two sides along x of the glass's and the cutlery's outlines also stand as
+    8 mm bars (``MARKED``; the plate covers its own outline). Without them the nearest object the point cloud
+    showed beside the plate's place was one still on the holder, which is laid out apart from the setting.
 
     **Randomizations:**
     - one variation (RLBench's only one);
@@ -145,7 +151,8 @@ class SetTheTableEnv(ManiLongEnv):
     def _load_task(self, options: dict):
         self.holder = build_holder(self.scene)
         outlines = [(DETECTORS[n], (DETECTOR_HALF[n], DETECTOR_HALF[n])) for n in ITEMS]
-        self.place_mat = build_place_mat(self.scene, outlines)
+        bars = [bar for n in MARKED for bar in outline_bars((DETECTOR_HALF[n],) * 2, DETECTORS[n], sides="y")]
+        self.place_mat = build_place_mat(self.scene, outlines, bars)
         self.items = dict(
             glass=build_glass(self.scene),
             plate=build_plate(self.scene),

@@ -10,6 +10,7 @@ import sapien
 import torch
 from mani_skill.utils.structs.pose import Pose
 
+from manilong_ms.assets.primitives import outline_bars
 from manilong_ms.assets.rope import (
     LENGTH,
     NUM_SEGMENTS,
@@ -27,7 +28,6 @@ from manilong_ms.tasks.skills import aim_held, release_and_retreat, top_down_gra
 ZONE_HALF = (0.05, 0.03)  # RLBench's detectors: 10 cm across the rope, 6 cm along it
 ZONE_TOP = 0.018  # a segment's centre above this is not in its zone (lifted)
 ZONE_GAP = 0.37  # between the zone centres: 1.4 cm less than the straight rope's end centres (RLBench: 0.4 cm more)
-ZONE_FRAME = (0.002, 0.004)  # half width and half height of the bars outlining a zone (visual only)
 TASK_CENTRE_LOW, TASK_CENTRE_HIGH = (-0.12, -0.04), (-0.02, 0.04)
 TASK_YAW = math.pi / 6  # the zones' axis within +-30 degrees of the y axis, the tail's zone on either side
 CHORD_RANGE = (0.12, 0.29)  # tail to head at reset: crumpled (straight: LENGTH, 0.384 m)
@@ -45,14 +45,6 @@ TAIL_OUTSET = 0.02  # m beyond its zone's centre, away from the head: the head's
 HEAD_INSET = 0.01  # m short of its zone's centre: letting go, the head springs back about 1 cm
 LIFT = 0.05
 CANDIDATES = 64
-
-
-def _zone_outline() -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
-    """(centre, half size) of the four bars around a zone, in its frame: just outside its rectangle."""
-    (hx, hy), (w, h) = ZONE_HALF, ZONE_FRAME
-    return [((0.0, sy * (hy + w), h), (hx + 2 * w, w, h)) for sy in (-1, 1)] + [
-        ((sx * (hx + w), 0.0, h), (w, hy, h)) for sx in (-1, 1)
-    ]
 
 
 def _layout_ok(
@@ -127,7 +119,7 @@ class StraightenRopeEnv(ManiLongEnv):
     def _build_zone(self, name: str):
         builder = self.scene.create_actor_builder()
         look = sapien.render.RenderMaterial(base_color=[0.2, 0.75, 0.3, 1.0])
-        for centre, half in _zone_outline():
+        for centre, half in outline_bars(ZONE_HALF):
             builder.add_box_visual(sapien.Pose(centre), half, material=look)
         builder.initial_pose = sapien.Pose()
         return builder.build_kinematic(name=name)
