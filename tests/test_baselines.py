@@ -12,7 +12,7 @@ from manilong_ms.decompose import keyframes
 from manilong_ms.demos import DemoError, load_demo
 from manilong_ms.eval.protocol import Protocol
 from manilong_ms.eval.rollout import gripper_command, run_episode
-from manilong_ms.geometry import HALF_TURN, axis_turn, pose_matrix, yaw_shift
+from manilong_ms.geometry import HALF_TURN, axis_turn, pose_array_matrix, pose_matrix, turn_angle, yaw_shift
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import policy_factory
@@ -166,6 +166,35 @@ def test_a_symmetric_region_keeps_its_true_turn_where_the_layout_sets_it(demos, 
         expected = turn @ demo_action
         assert np.abs(poses[spins][:3, 3] - (T @ demo_action)[:3, 3]).max() < 2e-3, "over the cube either way"
         assert np.allclose(poses[spins][:3, :3], expected[:3, :3], atol=0.02), spins  # a quarter turn: 1
+
+
+@pytest.mark.slow
+def test_a_symmetric_object_is_carried_with_the_least_turn_of_the_hand(demos):
+    """The hand carrying a cube to the stack is turned by 80 degrees about the vertical, the cube with it, the stack
+    as in the demo: the quarter-turn symmetric cube goes down turned 10 degrees from the demo's, and the hand turns
+    that little, not 80 degrees back (a dragged rope end turned so pulled the rope's other end out of its zone)."""
+    demo = load_demo(demos[STACK])
+    k = [f["label"] for f in demo.decisions].index("above_pad_1")
+    oracle = OraclePolicy()
+    oracle.reset(demo)
+    assert "target_cube_1" in held_objects(demo, demo.decisions[k]["step"])
+    tcp = oracle.table["tcp"][k].double().numpy()
+    demo_turn = turn_angle(np.linalg.inv(tcp) @ oracle.table["action"][k].double().numpy())
+    held = pose_array_matrix(demo.decisions[k]["poses"]["target_cube_1"])
+    turns = {}
+    for spin in (0.0, np.radians(80)):
+        about = np.eye(4)
+        about[:3, 3] = tcp[:3, 3]
+        T = about @ axis_turn(spin) @ np.linalg.inv(about)  # the hand and the cube turned about the TCP's vertical
+        oracle.reset(demo)
+        oracle.decision = k
+        obs, seg = _moved_scene(demo, oracle, k, np.eye(4))
+        w, x, y, z = _quat((T @ held)[:3, :3])
+        poses = {**seg.poses, "target_cube_1": np.array([*(T @ held)[:3, 3], w, x, y, z])}
+        action = oracle.act(dataclasses.replace(obs, tcp_pose=T @ tcp), Segmentation(seg.ids, seg.id_map, poses))
+        turns[spin] = abs(turn_angle(np.linalg.inv(T @ tcp) @ action.pose) - demo_turn)
+    assert turns[0.0] < np.radians(2), "the demo's own turn"
+    assert abs(turns[np.radians(80)] - np.radians(10)) < np.radians(3), np.degrees(turns[np.radians(80)])
 
 
 def test_the_oracle_forgets_the_hands_offset_only_where_a_new_grasp_starts(demos):

@@ -20,7 +20,8 @@ ManiLong-Shot follows too):
   pairs, or pairs along a strip: ``MIN_SPREAD``) the true motion T is used directly. While the
   gripper holds an object, the pose also corrects for where that object sits in the live grasp against the demo's
   (the true counterpart of the positioning network): the held object, not the TCP, is brought to its demo pose
-  relative to the region.
+  relative to the region, or, for a symmetric object, to the equivalent of that pose nearest how it is held now
+  (the least turn of the hand).
 """
 
 from __future__ import annotations
@@ -180,7 +181,9 @@ class OraclePolicy(Policy):
             symmetry = self.symmetry(name)
             live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), obs.tcp_pose @ demo_grasp, symmetry)
             live_grasp = np.linalg.inv(obs.tcp_pose) @ live
-            pose = pose @ demo_grasp @ np.linalg.inv(live_grasp)
+            # where it goes, turned to the equivalent nearest how it is held now: the least turn of the hand
+            target = symmetric_equivalent(pose @ demo_grasp, live, symmetry)
+            pose = target @ np.linalg.inv(live_grasp)
             equivalents = turned_about_object(pose, live_grasp, symmetry)
         return pose, reference, equivalents
 
