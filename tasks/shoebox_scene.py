@@ -57,8 +57,7 @@ from manilong_ms.tasks.solver import SolverExecutor, SolverFailed
 
 BOX_XY = (0.03, 0.0)
 BOX_XY_RANGE = (0.03, 0.02)  # half widths of the uniform box position
-BOX_YAW = math.pi / 8
-BOX_TURN = (math.radians(4), BOX_YAW)
+BOX_TURN = (math.radians(4), math.pi / 8)
 """the box turns clockwise (seen from above) by an angle uniform in this range"""
 IN_BOX = ((0.0, 0.052, 0.0), (0.0, -0.052, math.pi))
 """the slots in the box: (x, y, yaw) in the box frame of shoe 1 (the left shoe) and shoe 2 (head to toe)"""

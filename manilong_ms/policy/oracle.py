@@ -179,7 +179,7 @@ class OraclePolicy(Policy):
         for name in held:
             demo_grasp = np.linalg.inv(demo_tcp) @ pose_array_matrix(frame["poses"][name])
             symmetry = self.symmetry(name)
-            live = symmetric_equivalent(pose_array_matrix(seg.poses[name]), obs.tcp_pose @ demo_grasp, symmetry)
+            live = pose_array_matrix(seg.poses[name])
             live_grasp = np.linalg.inv(obs.tcp_pose) @ live
             # where it goes, turned to the equivalent nearest how it is held now: the least turn of the hand
             target = symmetric_equivalent(pose @ demo_grasp, live, symmetry)
