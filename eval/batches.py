@@ -15,9 +15,9 @@ from manilong_ms.demos import make_demo_env
 from manilong_ms.tasks.execution import SceneBatch
 
 
-def scene_batch(task: str, num_envs: int = 1, sim_backend: str = "physx_cpu") -> SceneBatch:
+def scene_batch(task: str, num_envs: int = 1, sim_backend: str = "physx_cpu", **env_kwargs) -> SceneBatch:
     """A ``SceneBatch`` of ``num_envs`` envs of ``task`` (reset once, so that it can be queried)."""
-    env = make_demo_env(task, num_envs=num_envs, sim_backend=sim_backend)
+    env = make_demo_env(task, num_envs=num_envs, sim_backend=sim_backend, **env_kwargs)
     env.reset(seed=0)
     return SceneBatch(env)
 
@@ -93,8 +93,10 @@ class ProcessBatch:
             proc.join(timeout=30)
 
 
-def make_batch(task: str, num_envs: int, backend: str) -> SceneBatch | ProcessBatch:
-    """``cuda``: one env of ``num_envs`` on physx_cuda; ``cpu``: ``num_envs`` single-env processes."""
+def make_batch(task: str, num_envs: int, backend: str, device: int | None = None) -> SceneBatch | ProcessBatch:
+    """``cuda``: one env of ``num_envs`` on physx_cuda, simulated and rendered on CUDA device ``device`` (None:
+    ManiSkill's default); ``cpu``: ``num_envs`` single-env processes."""
     if backend == "cuda":
-        return scene_batch(task, num_envs, "physx_cuda")
+        on = "" if device is None else f":{device}"
+        return scene_batch(task, num_envs, f"physx_cuda{on}", render_backend=f"sapien_cuda{on}")
     return scene_batch(task) if num_envs == 1 else ProcessBatch(task, num_envs)

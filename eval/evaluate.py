@@ -10,6 +10,8 @@ success and first failure there (on a single physx_cpu env, named by the outcome
 from __future__ import annotations
 
 import json
+import logging
+import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -23,11 +25,14 @@ from manilong_ms.demos import load_demo
 from manilong_ms.eval.batches import make_batch
 from manilong_ms.eval.protocol import Protocol
 from manilong_ms.eval.rollout import run_batch
-from manilong_ms.eval.run_folder import check_policy, claim_folder, finished
+from manilong_ms.eval.run_folder import check_policy, claim_folder, episode_log, finished, merge_rank_logs
 from manilong_ms.eval.summary import log_to_wandb, summarize
 from manilong_ms.eval.workers import episode_job, episode_runner
 from manilong_ms.policy.base import Policy
+from manilong_ms.ranks import Ranks, process_group
 from manilong_ms.tasks.execution import PlannerPool
+
+_log = logging.getLogger("manilong_ms")
 
 Demos = dict[str, dict[int, Path]]
 """task -> variation -> its one demonstration (``run_folder.one_shot_demos``)"""
@@ -57,41 +62,77 @@ class EvalRun:
 
 def evaluate_policy(run: EvalRun) -> dict:
     """Runs every missing episode of ``run``, writes ``out/results.json`` and logs the per-task success, a table and
-    the videos to wandb; returns the results."""
+    the videos to wandb; returns the results.
+
+    Under ``torchrun`` each rank runs its share of the protocol's episodes (``Ranks.share`` of the whole list, so a
+    rerun gives every rank the same share and resumes it), on its own CUDA device where there is one, into its own
+    log; rank 0 then merges the logs and writes the one ``results.json``, which every rank returns."""
+    with process_group() as ranks:
+        return _evaluate(run, ranks)
+
+
+def _evaluate(run: EvalRun, ranks: Ranks) -> dict:
     protocol, out = run.protocol, run.out
     policy = check_policy(
         run.make_policy, [path for by_var in run.demos.values() for path in list(by_var.values())[:1]]
     )
-    claim_folder(out, dict(policy=run.policy, config=run.config, budget=protocol.budget), run.arguments)
+    ranks.on_main(
+        lambda: claim_folder(out, dict(policy=run.policy, config=run.config, budget=protocol.budget), run.arguments)
+    )
     done = finished(out)
     videos = str(out / "videos")
-    jobs = [
-        (task, str(path), s, t, protocol, videos if s == 0 and t < protocol.videos and v == min(by_var) else None)
+    every = [
+        (
+            (task, v, s, t),
+            (task, str(path), s, t, protocol, videos if s == 0 and t < protocol.videos and v == min(by_var) else None),
+        )
         for task, by_var in run.demos.items()
         for v, path in sorted(by_var.items())
         for s in range(protocol.seeds)
         for t in range(protocol.trials)
-        if (task, v, s, t) not in done
     ]
-    with open(out / "episodes.jsonl", "a") as log:
+    share = ranks.share(every)
+    jobs = [job for key, job in share if key not in done]
+    desc = f"eval {run.policy}" if ranks.world == 1 else f"eval {run.policy} (rank {ranks.rank}/{ranks.world})"
+    if ranks.world > 1:
+        _log.info("rank %d of %d: %d of its %d episodes to run", ranks.rank, ranks.world, len(jobs), len(share))
+    runner = episode_runner(run.make_policy, run.workers, policy, ranks.local_world, _visible_gpu(ranks))
+    with runner as run_jobs:  # batched: workers only for videos
+        with open(episode_log(out, ranks), "a") as log:
 
-        def write(row: dict) -> None:
-            log.write(json.dumps(row) + "\n")
-            log.flush()
+            def write(row: dict) -> None:
+                log.write(json.dumps(row) + "\n")
+                log.flush()
 
-        if run.num_envs > 0:
-            _run_batched(run, jobs, write)
-            jobs = []
-        with episode_runner(run.make_policy, run.workers, policy) as runner:  # batched: workers only for videos
-            for row in runner(episode_job, jobs, f"eval {run.policy}"):
+            if run.num_envs > 0:
+                _run_batched(run, jobs, write, desc, ranks.cuda_device())
+                jobs = []
+            for row in run_jobs(episode_job, jobs, desc):
                 write(row)
-            for _ in runner(episode_job, _missing_videos(out, run.demos, protocol)):
+        ranks.barrier()
+        if ranks.main:
+            merge_rank_logs(out)
+            for _ in run_jobs(episode_job, _missing_videos(out, run.demos, protocol)):
                 pass
-    results = summarize(run.policy, list(finished(out).values()), run.demos, protocol, run.config)
-    atomic_write_text(out / "results.json", json.dumps(results, indent=2))
-    if run.wandb_mode != "disabled":
-        log_to_wandb(results, out, run.wandb_mode)
-    return results
+
+    def results() -> dict:
+        summary = summarize(run.policy, list(finished(out).values()), run.demos, protocol, run.config)
+        atomic_write_text(out / "results.json", json.dumps(summary, indent=2))
+        if run.wandb_mode != "disabled":
+            log_to_wandb(summary, out, run.wandb_mode)
+        return summary
+
+    return ranks.on_main(results)
+
+
+def _visible_gpu(ranks: Ranks) -> str | None:
+    """What this rank's worker processes set ``CUDA_VISIBLE_DEVICES`` to (so they render on the rank's device, not
+    all on the first), or None without CUDA or with one rank."""
+    device = ranks.cuda_device()
+    if device is None or ranks.world == 1:
+        return None
+    listed = os.environ.get("CUDA_VISIBLE_DEVICES")
+    return listed.split(",")[device] if listed else str(device)
 
 
 def _missing_videos(out: Path, demos: Demos, protocol: Protocol) -> list[tuple]:
@@ -118,8 +159,9 @@ def _missing_videos(out: Path, demos: Demos, protocol: Protocol) -> list[tuple]:
     return jobs
 
 
-def _run_batched(run: EvalRun, jobs: list[tuple], write: Callable[[dict], None]) -> None:
-    """The jobs of each (task, demonstration) in batches of ``run.num_envs`` episodes."""
+def _run_batched(run: EvalRun, jobs: list[tuple], write: Callable[[dict], None], desc: str, device: int | None) -> None:
+    """The jobs of each (task, demonstration) in batches of ``run.num_envs`` episodes (on CUDA device ``device``
+    with the cuda backend)."""
     backend = run.backend
     if backend == "auto":
         backend = "cuda" if torch.cuda.is_available() else "cpu"
@@ -127,9 +169,9 @@ def _run_batched(run: EvalRun, jobs: list[tuple], write: Callable[[dict], None])
     for task, path, s, t, *_ in jobs:
         groups.setdefault((task, path), []).append((s, t))
     policies = [run.make_policy() for _ in range(run.num_envs)]
-    with tqdm(total=len(jobs), desc=f"eval {run.policy} ({backend}, {run.num_envs} envs)") as bar:
+    with tqdm(total=len(jobs), desc=f"{desc} ({backend}, {run.num_envs} envs)") as bar:
         for task in dict.fromkeys(task for task, _ in groups):
-            batch = make_batch(task, run.num_envs, backend)
+            batch = make_batch(task, run.num_envs, backend, device)
             planners = PlannerPool(batch.planner_arguments(), run.workers)
             try:
                 for (of, path), episodes in groups.items():

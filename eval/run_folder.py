@@ -11,6 +11,7 @@ from manilong_ms.cache import atomic_write_text
 from manilong_ms.datasets import VARIATIONS
 from manilong_ms.demos import DemoError, episode_name, load_demo
 from manilong_ms.policy.base import Policy
+from manilong_ms.ranks import Ranks
 from manilong_ms.tasks.registry import get_task
 
 
@@ -49,13 +50,36 @@ def check_policy(make_policy: Callable[[], Policy], demos: list[Path]) -> Policy
     return policy
 
 
+EPISODES = "episodes.jsonl"
+
+
+def episode_log(out: Path, ranks: Ranks) -> Path:
+    """Where this process appends its finished episodes: ``out/episodes.jsonl``, or under torchrun its rank's own
+    ``out/episodes.rank<r>.jsonl`` (``merge_rank_logs`` folds them in)."""
+    return out / (EPISODES if ranks.world == 1 else f"episodes.rank{ranks.rank}.jsonl")
+
+
+def _logs(out: Path) -> list[Path]:
+    return [p for p in [out / EPISODES, *sorted(out.glob("episodes.rank*.jsonl"))] if p.exists()]
+
+
 def finished(out: Path) -> dict[tuple[str, int | None, int, int], dict]:
-    """Episodes already in ``out/episodes.jsonl``, by (task, variation, seed, trial)."""
-    path = out / "episodes.jsonl"
-    if not path.exists():
-        return {}
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    """Episodes already in ``out/episodes.jsonl`` and in any rank's log not merged yet, by (task, variation, seed,
+    trial)."""
+    rows = [json.loads(line) for path in _logs(out) for line in path.read_text().splitlines() if line.strip()]
     return {(r["task"], r.get("variation"), r["seed"], r["trial"]): r for r in rows}
+
+
+def merge_rank_logs(out: Path) -> None:
+    """Folds the ranks' logs into ``out/episodes.jsonl`` (rewritten atomically, each episode once, in its order
+    there then rank by rank), then removes them. Run by rank 0 once every rank has finished."""
+    ranked = _logs(out)[1:] if (out / EPISODES).exists() else _logs(out)
+    if not ranked:
+        return
+    rows = finished(out).values()
+    atomic_write_text(out / EPISODES, "".join(json.dumps(r) + "\n" for r in rows))
+    for path in ranked:
+        path.unlink()
 
 
 def one_shot_demos(data: Path, task: str, all_variations: bool = False) -> dict[int, Path]:

@@ -39,7 +39,9 @@ _POOL_WORKER: list[Worker] = []
 """the ``Worker`` of a pool process (set by its initializer, in that process only)"""
 
 
-def _init_pool_process(make_policy: Callable[[], Policy], threads: int) -> None:
+def _init_pool_process(make_policy: Callable[[], Policy], threads: int, visible_gpu: str | None) -> None:
+    if visible_gpu is not None:  # before anything in this process starts CUDA
+        os.environ["CUDA_VISIBLE_DEVICES"] = visible_gpu
     torch.set_num_threads(threads)
     _POOL_WORKER.append(Worker(make_policy()))
 
@@ -49,11 +51,19 @@ def _in_pool_process(fn: Callable, *job) -> object:
 
 
 @contextmanager
-def episode_runner(make_policy: Callable[[], Policy], workers: int, policy: Policy | None = None) -> Iterator[Callable]:
+def episode_runner(
+    make_policy: Callable[[], Policy],
+    workers: int,
+    policy: Policy | None = None,
+    sharing: int = 1,
+    visible_gpu: str | None = None,
+) -> Iterator[Callable]:
     """``run(fn, jobs, desc=None)``, which yields ``fn(worker, *job)`` of each job as it finishes (with a progress
     bar named ``desc``; ``fn`` a module-level function, ``worker`` a ``Worker``): in ``workers`` single-env
     processes, each with its own policy from ``make_policy`` (they start on the first job), or, for 0, one after
-    another in this process (with ``policy`` if given)."""
+    another in this process (with ``policy`` if given). ``sharing``: the commands' processes on this machine that
+    run such pools (torchrun's ranks), which split its cores; ``visible_gpu``: the workers' ``CUDA_VISIBLE_DEVICES``
+    (None: inherited)."""
     if workers == 0:
         worker = Worker(policy or make_policy())
 
@@ -63,7 +73,8 @@ def episode_runner(make_policy: Callable[[], Policy], workers: int, policy: Poli
 
         yield run
         return
-    pool = spawn_pool(workers, _init_pool_process, (make_policy, max(1, (os.cpu_count() or 1) // workers)))
+    threads = max(1, (os.cpu_count() or 1) // (workers * sharing))
+    pool = spawn_pool(workers, _init_pool_process, (make_policy, threads, visible_gpu))
 
     def run(fn, jobs, desc=None):
         futures = [pool.submit(_in_pool_process, fn, *job) for job in jobs]

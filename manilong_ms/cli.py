@@ -44,6 +44,7 @@ from manilong_ms.policy import (
     RegionSource,
     policy_factory,
 )
+from manilong_ms.ranks import Ranks
 from manilong_ms.tasks.registry import TASKS, UnknownTaskError, get_task
 from manilong_ms.tasks.solver import run_solver
 from manilong_ms.train.config import NETWORKS, TrainConfig
@@ -169,6 +170,8 @@ def generate(
             raise UsageError(f"--num-demos: {task} has {variations} variations, not {count}")
         plan = Plan([Job(task, split, count)])
     manifest = generate_dataset(plan, out, workers=workers, point_clouds=point_clouds, video=video)
+    if not Ranks.from_env().main:  # under torchrun rank 0 speaks for the run
+        return
     print(
         json.dumps(
             dict(
@@ -478,6 +481,8 @@ def evaluate(cfg: Annotated[EvalConfig, tyro.conf.arg(name="")]) -> None:
         raise UsageError("--backend cuda: no CUDA device on this machine (use --backend cpu or auto)")
     demos = {task: one_shot_demos(cfg.data, task, cfg.all_variations) for task in chosen}
     results = evaluate_policy(cfg.eval_run(demos))
+    if not Ranks.from_env().main:  # under torchrun rank 0 speaks for the run
+        return
     for task, row in results["tasks"].items():
         print(
             f"{task:34s} success {row['success_mean']:.2f} ± {row['success_std']:.2f} over {row['episodes']} episodes"

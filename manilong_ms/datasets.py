@@ -34,6 +34,7 @@ from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.demos import DemoError, episode_name, finished_episodes, load_demo, make_demo_env, record_episode
 from manilong_ms.pools import spawn_pool
+from manilong_ms.ranks import Ranks, process_group
 from manilong_ms.tasks.registry import get_task, suite_tasks
 
 SPLIT_OFFSETS = {"train": 0, "oneshot": 10_000_000, "eval": 20_000_000, "variations": 30_000_000}
@@ -162,21 +163,30 @@ def _worker_init() -> None:
 
 def generate(plan: Plan, out: Path, workers: int = 1, point_clouds: bool = True, video: bool = False) -> dict:
     """Generates every missing episode of ``plan`` into ``out`` and (re)writes the manifest. Resumable:
-    finished episodes (their .json exists) are skipped. Returns the manifest."""
+    finished episodes (their .json exists) are skipped. Returns the manifest.
 
-    out = Path(out)
+    Under ``torchrun`` each rank records its share of the plan's episodes (``Ranks.share``, fixed by the plan, so a
+    rerun resumes every share) with ``workers`` processes of its own; rank 0 writes the manifest from every rank's
+    results."""
+    with process_group() as ranks:
+        return _generate(plan, Path(out), workers, point_clouds, video, ranks)
+
+
+def _generate(plan: Plan, out: Path, workers: int, point_clouds: bool, video: bool, ranks: Ranks) -> dict:
     for job in plan.jobs:
         get_task(job.task)
-    todo = []
+    every = []
     for job in plan.jobs:
         split_dir = out / job.task / job.split
         split_dir.mkdir(parents=True, exist_ok=True)
-        done = finished_episodes(split_dir)
-        todo += [(job.task, job.split, str(split_dir), k) for k in range(job.num_episodes) if k not in done]
-    results = _previous_results(out)
-    total = sum(j.num_episodes for j in plan.jobs)
+        every += [(job.task, job.split, str(split_dir), k) for k in range(job.num_episodes)]
+    share = ranks.share(every)
+    done = {d: finished_episodes(Path(d)) for d in dict.fromkeys(d for _, _, d, _ in share)}
+    todo = [(task, split, d, k) for task, split, d, k in share if k not in done[d]]
+    results: dict = {}
     start = time.perf_counter()
-    bar = tqdm(total=total, initial=total - len(todo), desc="generate", unit="demo", file=sys.stderr)
+    desc = "generate" if ranks.world == 1 else f"generate (rank {ranks.rank}/{ranks.world})"
+    bar = tqdm(total=len(share), initial=len(share) - len(todo), desc=desc, unit="demo", file=sys.stderr)
     args = [(task, split, d, k, point_clouds, video) for task, split, d, k in todo]
     if workers <= 1:
         for a in args:
@@ -186,14 +196,23 @@ def generate(plan: Plan, out: Path, workers: int = 1, point_clouds: bool = True,
             for fut in as_completed([pool.submit(generate_episode, *a) for a in args]):
                 _collect(results, fut.result(), bar)
     bar.close()
-    manifest = write_manifest(out, plan, results, point_clouds, time.perf_counter() - start)
-    missing = [r for r in results.values() if not r["ok"]]
+    everyone = ranks.gather(results)
+
+    def manifest() -> tuple[dict, list[dict]]:
+        merged = _previous_results(out)
+        for part in everyone:
+            merged.update(part)
+        return write_manifest(out, plan, merged, point_clouds, time.perf_counter() - start), [
+            r for r in merged.values() if not r["ok"]
+        ]
+
+    written, missing = ranks.on_main(manifest)
     if missing:
         raise RuntimeError(
             f"{len(missing)} episodes failed on all {MAX_ATTEMPTS} seeds: "
             + ", ".join(f"{r['task']}/{r['split']}#{r['index']}" for r in missing[:5])
         )
-    return manifest
+    return written
 
 
 def _collect(results: dict, res: dict, bar) -> None:

@@ -169,3 +169,39 @@ def test_rules_decompose_real_open_drawer_demos_into_one_cycle(dataset):
         assert all(e["object"].startswith("drawer_") for e in d.events), "the handle belongs to a drawer link"
         scores = boundary_scores(result.events, d.events, tolerance=2)
         assert scores["precision"] == 1.0 and scores["recall"] == 1.0
+
+
+@pytest.mark.slow
+def test_torchrun_ranks_record_their_shares_into_one_manifest(dataset, tmp_path):
+    """Two gloo ranks on CPU record the train split afresh, one episode each: the same seeds and actions as one
+    process, one manifest that still lists the other splits, and a dataset that checks."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import numpy as np
+
+    out, _, manifest = dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    shutil.rmtree(copy / TASK / "train")
+    bin_dir = Path(sys.executable).parent
+    command = ["generate", "--task", TASK, "--split", "train", "--num-demos", "2", "--out", str(copy)]
+    proc = subprocess.run(
+        [str(bin_dir / "torchrun"), "--standalone", "--nproc-per-node", "2", str(bin_dir / "manilong"), *command],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "generate (rank 0/2)" in proc.stderr and "generate (rank 1/2)" in proc.stderr
+    assert proc.stdout.count('"episodes"') == 1, "rank 0 alone prints the manifest's summary"
+    again = json.loads((copy / "manifest.json").read_text())
+    train = [(e["seed"], e["steps"]) for e in again["tasks"][TASK]["splits"]["train"]["episodes"]]
+    assert train == [(e["seed"], e["steps"]) for e in manifest["tasks"][TASK]["splits"]["train"]["episodes"]]
+    assert again["tasks"][TASK]["splits"]["oneshot"] == manifest["tasks"][TASK]["splits"]["oneshot"]
+    for k in range(2):
+        path = f"{TASK}/train/episode_{k:06d}.h5"
+        assert np.array_equal(load_demo(copy / path).actions, load_demo(out / path).actions), k
+    assert check_dataset(copy) == []

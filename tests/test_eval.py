@@ -489,3 +489,48 @@ def test_an_episode_does_not_depend_on_the_episodes_its_env_ran_before(tmp_path)
     again = run_episode(env, planner, OraclePolicy(), demo, task, 0, 1, protocol)
     assert first.success and first.decisions == again.decisions
     assert np.array_equal([a["pose"] for a in first.actions], [a["pose"] for a in again.actions])
+
+
+@pytest.mark.slow
+def test_torchrun_ranks_share_the_episodes_resume_and_merge_into_the_single_process_results(demo_path, tmp_path):
+    """Two gloo ranks on CPU: each runs its share, an episode a rank finished before is not rerun, rank 0 merges
+    the logs into one episodes.jsonl and writes the results a single process gives for the same seeds."""
+    import shutil
+    import subprocess
+    import sys
+
+    from manilong_ms.eval.config import EvalConfig
+
+    data = demo_path.parents[2]
+    args = dict(policy="oracle", tasks=[TASK], data=data, seeds=1, trials=3, workers=0, videos=0)
+    single = EvalConfig(out=tmp_path / "single", wandb_mode="disabled", **args)
+    expected = evaluate_policy(single.eval_run({TASK: one_shot_demos(data, TASK)}))
+    rows = [json.loads(line) for line in (tmp_path / "single" / "episodes.jsonl").read_text().splitlines()]
+    (earlier,) = [r for r in rows if r["trial"] == 2]  # rank 0's share is trials 0 and 2, rank 1's trial 1
+    out = tmp_path / "ranks"
+    out.mkdir()
+    shutil.copy(tmp_path / "single" / "run.json", out / "run.json")
+    (out / "episodes.rank0.jsonl").write_text(json.dumps(earlier) + "\n")  # a run stopped after that episode
+
+    bin_dir = Path(sys.executable).parent
+    flags = [f"--{k}={v}" for k, v in args.items() if k != "tasks"] + ["--tasks", TASK]
+    proc = subprocess.run(
+        [str(bin_dir / "torchrun"), "--standalone", "--nproc-per-node", "2", str(bin_dir / "manilong"), "eval"]
+        + flags
+        + ["--out", str(out), "--wandb-mode", "disabled"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "rank 0 of 2: 1 of its 2 episodes to run" in proc.stderr
+    assert "rank 1 of 2: 1 of its 1 episodes to run" in proc.stderr
+    assert proc.stdout.count("success") == 1, "rank 0 alone prints the results"
+    assert not list(out.glob("episodes.rank*.jsonl")), "the ranks' logs are merged"
+    merged = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert sorted(r["trial"] for r in merged) == [0, 1, 2] and merged[0] == earlier, "trial 2 was not rerun"
+    keys = ("trial", "env_seed", "success", "decisions", "interactions", "failure")
+    assert sorted(tuple(r[k] for k in keys) for r in merged) == sorted(tuple(r[k] for k in keys) for r in rows)
+    results = json.loads((out / "results.json").read_text())
+    for field_ in ("success_mean", "per_seed", "episodes", "interactions_mean", "planner_failures"):
+        assert results["tasks"][TASK][field_] == expected["tasks"][TASK][field_], field_

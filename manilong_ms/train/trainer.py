@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import secrets
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from tqdm import tqdm
 
 from manilong_ms.cache import atomic_write_text
 from manilong_ms.checkpoint import load_checkpoint, save_checkpoint
+from manilong_ms.ranks import Ranks
 from manilong_ms.tracking import wandb_run
 from manilong_ms.train.config import OptimConfig, TrainConfig
 from manilong_ms.train.data import TrainingData, build_training_data
@@ -186,12 +186,13 @@ def _state(model, opt, step: int, best: float | None, sampler: StepSampler, cfg:
 def train(cfg: TrainConfig, data: TrainingData | None = None) -> dict:
     """Trains ``cfg.network``; returns the final validation metrics (also in ``out/metrics.json``)."""
     cfg = cfg.sized()
-    world, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
+    ranks = Ranks.from_env()
+    world, rank = ranks.world, ranks.rank
     device = _device(cfg.device)
     if world > 1:
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
         if device.type == "cuda":
-            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+            device = torch.device("cuda", ranks.local_rank)
             torch.cuda.set_device(device)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
