@@ -118,6 +118,15 @@ def protocol_text(protocol: dict, levels: set[str]) -> str:
     )
 
 
+def _protocols(results: list[dict], names: list[str], levels: set[str]) -> str:
+    """The protocol the columns share, or each column's where they differ (a column of 1 seed has no spread)."""
+    texts = [protocol_text(r["protocol"], levels) for r in results]
+    if len(set(texts)) == 1:
+        return f"Protocol: {texts[0]}"
+    each = "; ".join(f"**{n}** {t}" for n, t in zip(names, texts, strict=True))
+    return f"Protocols, which differ by column (compare the columns with that in mind): {each}"
+
+
 def _variation_table(results: list[dict], tasks: list[str], names: list[str]) -> list[str]:
     """Success per task variation (runs with ``--all-variations``); nothing when every run has one per task."""
 
@@ -164,7 +173,7 @@ def render(runs: list[Path], out: Path) -> str:
     lines = [
         "# One-shot evaluation",
         "",
-        f"Protocol: {protocol_text(results[0]['protocol'], levels)}; simulator: {'; '.join(simulators)}"
+        f"{_protocols(results, names, levels)}; simulator: {'; '.join(simulators)}"
         f"{' (runs on different simulators differ by their physics too)' if len(simulators) > 1 else ''}"
         ". Success in %, mean ± std over "
         "seeds. The paper's columns are its figures on RLBench (CoppeliaSim, a Franka Panda), a different simulator "

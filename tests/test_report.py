@@ -76,6 +76,10 @@ def test_report_states_the_protocol_and_the_interactions_table_in_words(tmp_path
         in text
     )
     assert "{'seeds'" not in text and "(LH)" not in text, "no dict, no budget of a level not run"
+    wider = _fake_run(tmp_path, "oracle", {SH: [True, True, True]})
+    text = render([tmp_path / "replay", wider], tmp_path / "mixed")
+    assert "Protocols, which differ by column" in text and "Protocol:" not in text
+    assert "**replay** 2 seeds × 1 layout per task" in text and "**oracle (privileged)** 3 seeds × 1 layout" in text
     assert "a pick-and-place is 3 and an object still held at the end counts 2" in text
     assert "**(k/n)**: k of the run's n episodes of the task ended by a planning failure" in text
     both = {"seeds": 5, "trials": 25, "budget": 0, "videos": 1, "all_variations": False}
