@@ -374,11 +374,12 @@ def test_manilong_policy_takes_its_phases_from_the_vlm_when_asked(demo_path):
 
 
 @pytest.mark.slow
-def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
+def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path, tmp_path):
     from manilong_ms.eval.eval_bench import EvalBench
 
     data = demo_path.parent.parent.parent
-    report = EvalBench(task=TASK, data=data, episodes=1, workers=0, budget=3).run()
+    report = EvalBench(task=TASK, data=data, episodes=1, workers=0, budget=3, out=tmp_path / "bench.json").run()
+    assert json.loads((tmp_path / "bench.json").read_text()) == json.loads(json.dumps(report)), "kept on disk"
     rows = {r["policy"]: r for r in report["rows"]}
     assert sorted(rows) == ["imop", "manilong", "oracle", "replay"]
     for r in rows.values():
@@ -386,11 +387,27 @@ def test_bench_eval_splits_the_time_per_decision_for_each_policy(demo_path):
         assert set(r["seconds_per_decision"]) == {"observe", "policy", "planning", "execution"}
     assert rows["manilong"]["seconds_per_decision"]["policy"] > rows["replay"]["seconds_per_decision"]["policy"]
     assert all(r["device"] == "cpu" for r in rows.values()) and report["cuda"].startswith("skipped: no CUDA")
+    assert report["tasks"] == [TASK] and "projection" not in report, "one task projects nothing"
     mine, imop = rows["manilong"]["perception_per_decision"], rows["imop"]["perception_per_decision"]
     assert set(mine) == set(imop) == set(PERCEPTION) and rows["replay"]["perception_per_decision"] == {}
     assert mine["routing"] > imop["routing"], "IMOP takes the demo steps in order: no router"
     in_act = sum(v for k, v in mine.items() if k not in IN_RESET)
     assert 0 < in_act <= rows["manilong"]["seconds_per_decision"]["policy"] + 1e-6
+
+
+def test_the_full_protocol_projection_adds_every_tasks_episodes_at_its_measured_rate():
+    from manilong_ms.eval.eval_bench import projection
+
+    def row(task, seconds, per_minute, device="cpu", num_envs=0):
+        setup = dict(policy="oracle", matcher=None, device=device, num_envs=num_envs)
+        return dict(setup, task=task, seconds_per_episode=seconds, episodes_per_minute=per_minute)
+
+    rows = [row("a", 10.0, 3.0), row("b", 30.0, 1.0)] + [row(t, None, n, "cuda", 64) for t, n in (("a", 60), ("b", 30))]
+    cpu, cuda = projection(rows, Protocol(seeds=5, trials=25), workers=2)
+    assert (cpu["episodes"], cpu["workers"]) == (250, 2)
+    assert cpu["hours"] == pytest.approx(125 * (10 + 30) / 2 / 3600), "the episodes' own time, two at once"
+    assert cpu["serial_hours"] == pytest.approx(2 * cpu["hours"])
+    assert cuda["hours"] == pytest.approx((125 / 60 + 125 / 30) / 60) and cuda["num_envs"] == 64
 
 
 def test_the_committed_slice_results_render(tmp_path):
