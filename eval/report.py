@@ -118,6 +118,49 @@ def protocol_text(protocol: dict, levels: set[str]) -> str:
     )
 
 
+def _level(results: list[dict], task: str) -> str:
+    return next(r["tasks"][task]["level"] for r in results if task in r["tasks"])
+
+
+def _success_table(results: list[dict], names: list[str], tasks: list[str], group: str) -> list[str]:
+    """The success table of one horizon (``group`` 'SH' or 'LH'): a row per task with the paper's figures beside
+    ours, the horizon's mean, its per-level means (LH) and the average ranks over its tasks."""
+    paper, paper_models = paper_table(), list(PAPER_MODELS.values())
+    figures = {t: paper.get(short_name(t), {}).get("figures", {}) for t in tasks}
+    lines = [
+        "| task | level | " + " | ".join(names) + " | " + " | ".join(f"paper {m}" for m in paper_models) + " |",
+        "|---|---|" + "---|" * (len(names) + len(paper_models)),
+    ]
+    for task in tasks:
+        cells = [_cell(r["tasks"].get(task)) for r in results]
+        cells += [f"{figures[task][m]:.1f}" if m in figures[task] else "-" for m in paper_models]
+        lines.append(f"| {task} | {_level(results, task)} | " + " | ".join(cells) + " |")
+
+    def paper_mean(among: list[str]) -> list[str]:
+        same = [figures[t] for t in among if figures[t]]
+        return [f"{np.mean([f[m] for f in same]):.1f}" if same else "-" for m in paper_models]
+
+    key = f"{group.lower()}_mean"
+    cells = ["-" if r["summary"][key] is None else f"{100 * r['summary'][key]:.1f}" for r in results]
+    lines.append(f"| **{key.replace('_', ' ')}** | | " + " | ".join(cells + paper_mean(tasks)) + " |")
+    if group == "LH":
+        for level in sorted({_level(results, t) for t in tasks}):
+            vals = [r["summary"]["levels"].get(level) for r in results]
+            cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
+            among = [t for t in tasks if _level(results, t) == level]
+            lines.append(f"| {level} mean | | " + " | ".join(cells + paper_mean(among)) + " |")
+    ranked = [r for r in results if not r.get("privileged")]
+    shared = [t for t in tasks if all(t in r["tasks"] for r in ranked)]  # a rank needs every ranked run's result
+    ours = iter(average_ranks(ranked, shared))
+    cells = ["-" if r.get("privileged") or not shared else f"{next(ours):.2f}" for r in results]
+    known = [t for t in tasks if all(m in figures[t] for m in paper_models)]
+    theirs = [dict(tasks={t: dict(success_mean=figures[t][m]) for t in known}) for m in paper_models]
+    cells += [f"{v:.2f}" for v in average_ranks(theirs, known)] if known else ["-"] * len(paper_models)
+    label = "average rank" if len(shared) == len(tasks) else f"average rank ({len(shared)} shared tasks)"
+    lines.append(f"| **{label}** | | " + " | ".join(cells) + " |")
+    return lines
+
+
 def _protocols(results: list[dict], names: list[str], levels: set[str]) -> str:
     """The protocol the columns share, or each column's where they differ (a column of 1 seed has no spread)."""
     texts = [protocol_text(r["protocol"], levels) for r in results]
@@ -164,12 +207,7 @@ def render(runs: list[Path], out: Path) -> str:
     tasks = sorted({t for r in results for t in r["tasks"]})
     levels = {r["tasks"][t]["level"] for r in results for t in r["tasks"]}
     names = [run_label(r) for r in results]
-    ranked = [r for r in results if not r.get("privileged")]
-    shared = [t for t in tasks if all(t in r["tasks"] for r in ranked)]  # a rank needs every ranked run's result
-    ranks = iter(average_ranks(ranked, shared))
-    rank_cells = ["-" if r.get("privileged") else f"{next(ranks):.2f}" for r in results]
     simulators = sorted({r["simulator"] for r in results})
-    paper, paper_models = paper_table(), list(PAPER_MODELS.values())
     lines = [
         "# One-shot evaluation",
         "",
@@ -180,31 +218,15 @@ def render(runs: list[Path], out: Path) -> str:
         "and robot; its long-horizon baselines were fine-tuned with 5 demos, IMOP and ManiLong-Shot are one-shot; "
         "its means here are over the same tasks as ours. "
         "A privileged policy sees the simulator's ground truth (it measures the execution pipeline's ceiling) and "
-        "is not ranked.",
-        "",
-        "| task | level | " + " | ".join(names) + " | " + " | ".join(f"paper {m}" for m in paper_models) + " |",
-        "|---|---|" + "---|" * (len(names) + len(paper_models)),
+        "is not ranked. The average rank is over a table's tasks: ours among our ranked columns, the paper's models "
+        "among themselves from their per-task figures (the paper prints other ranks, computed otherwise: "
+        "SH 1.9 / 3.9 / 3.1 / 2.9 / 2.7 and LH 1.0 / 2.6 / 3.7 / 3.3 / 3.3 for ManiLong-Shot / IMOP / RVT2 / 3DDA / "
+        "ARP).",
     ]
-    for task in tasks:
-        level = next(r["tasks"][task]["level"] for r in results if task in r["tasks"])
-        cells = [_cell(r["tasks"].get(task)) for r in results]
-        figures = paper.get(short_name(task), {}).get("figures", {})
-        cells += [f"{figures[m]:.1f}" if m in figures else "-" for m in paper_models]
-        lines.append(f"| {task} | {level} | " + " | ".join(cells) + " |")
-    for key, group in (("sh_mean", "SH"), ("lh_mean", "LH")):
-        if group not in {lv[:2] for lv in levels}:
-            continue
-        vals = [r["summary"][key] for r in results]
-        cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
-        same = [paper[n]["figures"] for n in map(short_name, tasks) if n in paper and paper[n]["level"][:2] == group]
-        cells += [f"{np.mean([f[m] for f in same]):.1f}" if same else "-" for m in paper_models]
-        lines.append(f"| **{key.replace('_', ' ')}** | | " + " | ".join(cells) + " |")
-    for level in sorted({lv for r in results for lv in r["summary"]["levels"]} - {"SH"}):  # SH: the sh mean
-        vals = [r["summary"]["levels"].get(level) for r in results]
-        cells = ["-" if v is None else f"{100 * v:.1f}" for v in vals]
-        lines.append(f"| {level} mean | | " + " | ".join(cells + ["-"] * len(paper_models)) + " |")
-    rank_label = "average rank" if len(shared) == len(tasks) else f"average rank ({len(shared)} shared tasks)"
-    lines.append(f"| **{rank_label}** | | " + " | ".join(rank_cells + ["-"] * len(paper_models)) + " |")
+    for group, title in (("SH", "Table 1: short-horizon tasks"), ("LH", "Table 2: long-horizon tasks")):
+        mine = [t for t in tasks if _level(results, t)[:2] == group]
+        if mine:
+            lines += ["", f"## {title}", "", *_success_table(results, names, mine, group)]
     lines += [
         "",
         "Interactions completed per episode (mean over the episodes). A physical interaction is one stage of "

@@ -282,15 +282,16 @@ def test_runs_of_one_policy_evaluated_apart_are_one_column(tmp_path):
     assert "| task | level | manilong | replay | paper ManiLong-Shot | paper IMOP |" in text
     assert "| **sh mean** | | 50.0 | 0.0 | 100.0 | 100.0 | 74.0 | 89.6 | 92.8 |" in text
     assert "| **lh mean** | | 0.0 | 0.0 | 8.0 | 1.3 | 0.0 | 0.0 | 0.0 |" in text
-    assert "| **average rank** | | 1.25 | 1.75 | - | - | - | - | - |" in text
+    assert "| **average rank** | | 1.00 | 2.00 | 1.50 | 1.50 | 5.00 | 4.00 | 3.00 |" in text, "SH: OpenDrawer's"
+    assert "| **average rank** | | 1.50 | 1.50 | 1.00 | 2.00 | 4.00 | 4.00 | 4.00 |" in text, "LH: StackBlocks' tie"
     assert "| SH mean |" not in text, "SH has one row"
     ablation = _fake_results("manilong", {sh: [False, False]}, tmp_path / "ablation")
     stored = json.loads((ablation / "results.json").read_text())
     (ablation / "results.json").write_text(json.dumps(dict(stored, config=dict(positioning=False))))
     text = render([*runs, ablation], tmp_path / "report")
     assert "| task | level | manilong | replay | manilong-no-positioning |" in text, "an ablation is its own column"
-    rank = "| **average rank (1 shared tasks)** | | 1.00 | 2.50 | 2.50 | - | - | - | - | - |"
-    assert rank in text, "ranked where all have a result"
+    assert "| **average rank** | | 1.00 | 2.50 | 2.50 |" in text, "ranked where all have a result"
+    assert "| **average rank (0 shared tasks)** | | - | - | - | 1.00 |" in text, "no LH result of the ablation"
     with pytest.raises(ReportError, match="ManiLong-OpenDrawer-v1 is in two runs of manilong"):
         render([runs[0], _fake_results("manilong", {sh: [True, True]}, tmp_path / "again")], tmp_path / "r")
     longer = json.loads((runs[1] / "results.json").read_text())

@@ -60,7 +60,11 @@ def test_report_renders_a_table_with_ranks_and_the_papers_columns(tmp_path):
     assert row + " 100.0 | 100.0 | 74.0 | 89.6 | 92.8 |" in text
     # the paper's means over the same tasks as ours (one SH task here)
     assert "| **sh mean** | | 100.0 | 50.0 | 100.0 | 100.0 | 100.0 | 74.0 | 89.6 | 92.8 |" in text
-    assert "| **average rank** | | 1.00 | 2.00 | - | - | - | - | - | - |" in text, "the privileged oracle is not ranked"
+    sh_table, lh_table = text.split("## Table 1: short-horizon tasks")[1].split("## Table 2: long-horizon tasks")
+    assert "OpenDrawer" in sh_table and "StackBlocks" not in sh_table and "StackBlocks" in lh_table
+    # ours ranked among ours (the privileged oracle is not), the paper's models among themselves
+    assert "| **average rank** | | 1.00 | 2.00 | - | 1.50 | 1.50 | 5.00 | 4.00 | 3.00 |" in sh_table
+    assert "| **average rank** | | 1.00 | 2.00 | - | 1.00 | 2.00 | 4.00 | 4.00 | 4.00 |" in lh_table
     assert "| ManiLong-StackBlocks-v1 | 12 | 1.50 (0/2) | 0.00 (0/2) | 3.00 (0/2) |" in text
     for plot in ("success.png", "interactions.png"):
         assert (tmp_path / "report" / plot).stat().st_size > 1000
@@ -98,7 +102,7 @@ def test_report_has_mean_rows_only_for_the_levels_run(tmp_path):
     lh_only = render([_fake_run(tmp_path / "lh", "replay", {LH: [True, False]})], tmp_path / "r1")
     assert "| **sh mean**" not in lh_only
     assert "| **lh mean** | | 50.0 | 8.0 | 1.3 | 0.0 | 0.0 | 0.0 |" in lh_only
-    assert "| LH-3 mean | | 50.0 | - | - | - | - | - |" in lh_only
+    assert "| LH-3 mean | | 50.0 | 8.0 | 1.3 | 0.0 | 0.0 | 0.0 |" in lh_only, "the paper's level mean beside ours"
     sh_only = render([_fake_run(tmp_path / "sh", "replay", {SH: [True, True]})], tmp_path / "r2")
     assert "| **sh mean** | | 100.0 | 100.0 | 100.0 | 74.0 | 89.6 | 92.8 |" in sh_only
     assert "lh mean" not in sh_only and "LH-" not in sh_only
