@@ -19,7 +19,16 @@ from tqdm import tqdm
 
 from manilong_ms.agents.planner import MotionPlanner
 from manilong_ms.checkpoint import CheckpointError, load_model
-from manilong_ms.datasets import VARIATIONS, Job, Plan, check_dataset, evaluated_tasks, missing_manifest, suite_plan
+from manilong_ms.datasets import (
+    TRAIN_DEMOS,
+    VARIATIONS,
+    Job,
+    Plan,
+    check_dataset,
+    evaluated_tasks,
+    missing_manifest,
+    suite_plan,
+)
 from manilong_ms.datasets import generate as generate_dataset
 from manilong_ms.decompose import PhaseError, boundary_scores, decompose_rules
 from manilong_ms.demos import DemoError, episode_name, load_demo, make_demo_env
@@ -139,6 +148,7 @@ def generate(
     workers: Annotated[int, AtLeast(1)] = 1,
     point_clouds: bool = True,
     video: bool = False,
+    all_variations: bool = False,
 ) -> None:
     """Record scripted demonstrations into a dataset folder, with OUT/manifest.json; resumable (finished episodes
     are skipped, so rerunning the same command continues an interrupted one). Episode k always uses the same seed.
@@ -156,14 +166,19 @@ def generate(
         workers: parallel recording processes.
         point_clouds: store the fused point cloud of every decision frame (policies and training need them).
         video: also write an mp4 of each episode.
+        all_variations: with --suite, also one demo of every variation of each task it evaluates (the variations
+            split, what 'manilong eval --all-variations' imitates).
     """
     if (task is None) == (suite is None):
         raise UsageError("give exactly one of --task or --suite")
     if suite is not None:
         if split != "train":
             raise UsageError(f"--split {split}: a suite records its own splits; give --task to record one split")
-        plan = suite_plan(suite) if num_demos is None else suite_plan(suite, train_demos=num_demos)
+        train = TRAIN_DEMOS if num_demos is None else num_demos
+        plan = suite_plan(suite, train_demos=train, all_variations=all_variations)
     else:
+        if all_variations:
+            raise UsageError("--all-variations goes with --suite; give --task ID --split variations for one task")
         variations = get_task(task).info().num_variations
         count = num_demos if num_demos is not None else {"train": 10, "oneshot": 1, VARIATIONS: variations}[split]
         if split == VARIATIONS and count > variations:

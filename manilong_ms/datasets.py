@@ -88,13 +88,19 @@ def evaluated_tasks(suite: str) -> list[str]:
     return [t for t in tasks if get_task(t).level != "SH"] if suite == "slice" else tasks
 
 
-def suite_plan(suite: str, train_demos: int = TRAIN_DEMOS, eval_episodes: int = EVAL_EPISODES) -> Plan:
+def suite_plan(
+    suite: str, train_demos: int = TRAIN_DEMOS, eval_episodes: int = EVAL_EPISODES, all_variations: bool = False
+) -> Plan:
     """A suite's dataset: training demos of its short-horizon tasks, one one-shot demo of each task it evaluates
-    (``evaluated_tasks``) and their evaluation seeds."""
+    (``evaluated_tasks``) and their evaluation seeds; with ``all_variations`` also one demo of every variation of
+    each evaluated task (the ``variations`` split, what ``manilong eval --all-variations`` imitates)."""
 
     train = [Job(t, "train", train_demos) for t in suite_tasks(suite) if get_task(t).level == "SH"]
     evaluated = evaluated_tasks(suite)
-    return Plan(train + [Job(t, "oneshot", 1) for t in evaluated], {t: eval_episodes for t in evaluated})
+    jobs = train + [Job(t, "oneshot", 1) for t in evaluated]
+    if all_variations:
+        jobs += [Job(t, VARIATIONS, get_task(t).info().num_variations) for t in evaluated]
+    return Plan(jobs, {t: eval_episodes for t in evaluated})
 
 
 # ---------------------------------------------------------------------------------------------- generation

@@ -63,6 +63,10 @@ CASES = {
         ["generate", "--suite", "sh", "--split", "oneshot", "--out", "demos"],
         "--split oneshot: a suite records its own splits; give --task to record one split",
     ),
+    "every variation of one task": (
+        ["generate", "--task", TASK, "--all-variations", "--out", "demos"],
+        "--all-variations goes with --suite; give --task ID --split variations for one task",
+    ),
     "out is a file": ([*EVAL[:-1], "a_file", "--data", "DATA"], "--out: a_file is a file, not a folder"),
     "missing checkpoint": (
         ["eval", "--policy", "manilong", "--tasks", TASK, "--out", "run", "--data", "DATA", "--checkpoint", "nope"],

@@ -48,6 +48,9 @@ def test_suite_plans_follow_the_task_metadata():
     assert {j.task for j in sh.jobs if j.split == "oneshot"} == sh_tasks
     lh3 = suite_plan("lh-3")
     assert not [j for j in lh3.jobs if j.split == "train"] and "ManiLong-StackBlocks-v1" in lh3.eval_episodes
+    assert not [j for j in lh3.jobs if j.split == VARIATIONS]
+    every = {j.task: j.num_episodes for j in suite_plan("lh-3", all_variations=True).jobs if j.split == VARIATIONS}
+    assert every == {t: TASKS[t].info().num_variations for t in lh3.eval_episodes}
 
 
 @pytest.fixture(scope="module")
