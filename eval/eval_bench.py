@@ -114,10 +114,12 @@ class EvalBench:
                     f"{r['episodes_per_minute']:6.2f} episodes/min  s/decision: {parts}"
                 )
             for p in report.get("projection", []):
+                parts = "  ".join(f"{k} {v:.3f}" for k, v in p["seconds_per_decision"].items())
                 print(
                     f"projected full protocol, {p['name']} {p['device']} x{p['num_envs']}: {p['episodes']} episodes "
                     f"in {p['hours']:.1f} h on {p['workers']} worker(s), {p['serial_hours']:.1f} h on one "
-                    f"({p['episodes_per_minute']:.2f} episodes/min over the tasks)"
+                    f"({p['episodes_per_minute']:.2f} episodes/min over the tasks; s/decision, mean over the tasks: "
+                    f"{parts})"
                 )
             if "cuda" in report:
                 print(report["cuda"])
@@ -140,7 +142,7 @@ def projection(rows: list[dict], protocol: Protocol, workers: int) -> list[dict]
     """Each policy's (and setup's) wall time for ``protocol`` on the tasks of ``rows``: on the CPU pool, every
     task's episodes at its measured seconds per episode, one after another (``serial_hours``) and ``workers`` at
     once (``hours``; the workers' start-up left out, and their cores assumed free); in CUDA batches, at the batch's
-    measured episodes per minute."""
+    measured episodes per minute. ``seconds_per_decision``: each part's mean over the tasks."""
     per_task = protocol.seeds * protocol.trials
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
@@ -153,6 +155,8 @@ def projection(rows: list[dict], protocol: Protocol, workers: int) -> list[dict]
         else:
             minutes = serial = sum(per_task / r["episodes_per_minute"] for r in group)
         episodes = per_task * len(group)
+        parts = [r["seconds_per_decision"] or {} for r in group]
+        split = {k: sum(p.get(k, 0.0) for p in parts) / len(parts) for k in dict.fromkeys(k for p in parts for k in p)}
         out.append(
             dict(
                 name=name,
@@ -163,6 +167,7 @@ def projection(rows: list[dict], protocol: Protocol, workers: int) -> list[dict]
                 episodes=episodes,
                 hours=minutes / 60,
                 serial_hours=serial / 60,
+                seconds_per_decision=split,
                 episodes_per_minute=episodes / minutes,
             )
         )

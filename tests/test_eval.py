@@ -401,6 +401,7 @@ def test_the_full_protocol_projection_adds_every_tasks_episodes_at_its_measured_
 
     def row(task, seconds, per_minute, device="cpu", num_envs=0):
         setup = dict(policy="oracle", matcher=None, device=device, num_envs=num_envs)
+        setup["seconds_per_decision"] = dict(policy=0.1, observe=seconds or 1.0)
         return dict(setup, task=task, seconds_per_episode=seconds, episodes_per_minute=per_minute)
 
     rows = [row("a", 10.0, 3.0), row("b", 30.0, 1.0)] + [row(t, None, n, "cuda", 64) for t, n in (("a", 60), ("b", 30))]
@@ -408,6 +409,7 @@ def test_the_full_protocol_projection_adds_every_tasks_episodes_at_its_measured_
     assert (cpu["episodes"], cpu["workers"]) == (250, 2)
     assert cpu["hours"] == pytest.approx(125 * (10 + 30) / 2 / 3600), "the episodes' own time, two at once"
     assert cpu["serial_hours"] == pytest.approx(2 * cpu["hours"])
+    assert cpu["seconds_per_decision"] == pytest.approx(dict(policy=0.1, observe=20.0)), "each part's mean"
     assert cuda["hours"] == pytest.approx((125 / 60 + 125 / 30) / 60) and cuda["num_envs"] == 64
 
 
