@@ -107,14 +107,13 @@ class EvalBench:
             print(json.dumps(report, indent=2))
         else:
             for r in rows:
-                split = (r["seconds_per_decision"] or {}) | (r["perception_per_decision"] or {})
-                parts = "  ".join(f"{k} {v:.3f}" for k, v in split.items())
+                parts = _seconds((r["seconds_per_decision"] or {}) | (r["perception_per_decision"] or {}))
                 print(
                     f"{r['task']:40s} {_name(r):22s} {r['device']:4s} x{r['num_envs']:<3d} "
                     f"{r['episodes_per_minute']:6.2f} episodes/min  s/decision: {parts}"
                 )
             for p in report.get("projection", []):
-                parts = "  ".join(f"{k} {v:.3f}" for k, v in p["seconds_per_decision"].items())
+                parts = _seconds(p["seconds_per_decision"])
                 print(
                     f"projected full protocol, {p['name']} {p['device']} x{p['num_envs']}: {p['episodes']} episodes "
                     f"in {p['hours']:.1f} h on {p['workers']} worker(s), {p['serial_hours']:.1f} h on one "
@@ -132,6 +131,10 @@ class EvalBench:
         if not torch.cuda.is_available():
             report["cuda"] = "skipped: no CUDA device (the batched physx_cuda rows need one)"
         return report
+
+
+def _seconds(split: dict[str, float]) -> str:
+    return "  ".join(f"{k} {v:.3f}" for k, v in split.items())
 
 
 def _name(row: dict) -> str:

@@ -21,9 +21,8 @@ import torch.distributed as dist
 T = TypeVar("T")
 
 WAIT = timedelta(days=7)
-"""how long a rank waits at a barrier for the slowest one (gloo's default, 30 min, is shorter than one rank's
-share of a full evaluation can take longer than its neighbours'); a rank that fails ends the others through
-torchrun"""
+"""how long a rank waits at a barrier for the slowest one: a rank's share of a full evaluation can finish hours
+before its neighbours', and gloo's default is 30 min. A rank that fails ends the others through torchrun."""
 
 
 @dataclass(frozen=True)
