@@ -83,6 +83,18 @@ def test_a_grasp_that_closed_on_nothing_goes_back_to_the_approach(policy):
     assert int(missed.argmax()) == approach and torch.isinf(missed).sum() == len(missed) - 1
 
 
+def test_a_hand_closed_on_nothing_goes_on_where_the_demo_closed_on_nothing_too(policy):
+    """A push with a closed hand (EmptyDishwasher presses its door flat so): the demo's fingers met as well, so
+    the empty live hand is no missed grasp."""
+    policy.reset(policy.demo_record)
+    closing = _closing_frame(policy)
+    _executed(policy, closing, gripper_open=False)
+    assert policy.missed_grasp(0.0), "the demo's fingers held the lid after this frame"
+    policy.demo_opening[closing + 1] = 0.0
+    assert not policy.missed_grasp(0.0)
+    assert int(policy.route_prior(0.0).argmax()) == closing + 1
+
+
 def test_registration_carries_the_motion_on_only_within_one_interaction(policy):
     """The previous decision's motion is the registration's prior for the next demo frame, unless that frame
     starts a new interaction (pre-contact after post-contact) or is not the next one."""

@@ -86,8 +86,9 @@ as it is changes nothing, so the decision takes the next most probable frame. Th
 before contact the scene after an approach looks like the demo's frame before it, and the router can send the
 episode back there at every decision (TurnTap stalled so: results/README.md)"""
 EMPTY_GRASP_BELOW = 0.001
-"""m: a gripper commanded closed whose fingers are nearer than this holds nothing (the grasp missed): closed on
-nothing they meet (0 m); on a cup's wall they stay 1.8 mm apart"""
+"""m: a gripper commanded closed whose fingers are nearer than this holds nothing: closed on nothing they meet
+(0 m); on a cup's wall they stay 1.8 mm apart. Where the demo's fingers held something at the same frame, the live
+grasp missed; where they met too, the demo closed its hand to push (EmptyDishwasher presses its door flat so)"""
 
 
 def _identity(n: int) -> torch.Tensor:
@@ -159,6 +160,8 @@ class ManiLongShotPolicy(Policy):
         demo = self.frames(demo)
         phases = decompose_vlm(*demo_signals(demo), self.vlm).phases if self.decompose == "vlm" else None
         self.demo = demo_table(demo, phases)
+        self.demo_opening = demo.robot["gripper_opening"][[f["step"] for f in demo.decisions], 0]
+        """per demo frame, the distance between its fingers (m)"""
         self.carry = carried_by(self.demo) if self.relative_moves else ["region"] * len(self.demo)
         k = len(self.demo)
         self.steps = k
@@ -218,11 +221,11 @@ class ManiLongShotPolicy(Policy):
         """Log prior over the demo frames routing chooses from (all but the last): ``ORDER_PRIOR`` on the frame
         after the last executed one, the rest shared evenly; frames whose gripper state (open or closed before the
         frame) differs from the live one are ruled out, as an open gripper cannot be carrying anything; a grasp
-        that closed on nothing (``EMPTY_GRASP_BELOW``) goes back to the approach of that pick."""
+        that closed on nothing (``missed_grasp``) goes back to the approach of that pick."""
         n = self.steps - 1
         prior = torch.full((n,), math.log((1 - ORDER_PRIOR) / max(n - 1, 1)))
         prior[min(self.last_step + 1, n - 1)] = math.log(ORDER_PRIOR)
-        if not self.gripper_open and gripper_opening < EMPTY_GRASP_BELOW:
+        if self.missed_grasp(gripper_opening):
             only = torch.full((n,), -math.inf)
             only[self.approach_before(self.last_step)] = 0.0
             return only
@@ -230,6 +233,13 @@ class ManiLongShotPolicy(Policy):
         if ruled_out.all():  # a gripper state the demonstration never shows: the order alone
             return prior
         return prior.masked_fill(ruled_out, -math.inf)
+
+    def missed_grasp(self, gripper_opening: float) -> bool:
+        """Whether the live hand, commanded closed, holds nothing (``EMPTY_GRASP_BELOW``) where the demo's held
+        something after the same frame."""
+        if self.gripper_open or gripper_opening >= EMPTY_GRASP_BELOW:
+            return False
+        return bool(self.demo_opening[min(self.last_step + 1, self.steps - 1)] >= EMPTY_GRASP_BELOW)
 
     def approach_before(self, k: int) -> int:
         """The demo frame that starts the pick which frame ``k`` belongs to: the last collision-checked motion (the
