@@ -393,7 +393,9 @@ def _check_initial_states(out: Path, task: str, info: dict) -> list[str]:
             h5 = out / ep["files"]["h5"]["path"]
             if not h5.exists():
                 continue
-            env.reset(seed=ep["seed"], options=reset_options(split, ep["index"]))
+            # rebuilt as the recording was (``solver.run_solver``): a task that draws its objects' shapes when the
+            # scene is built (EmptyContainer) keeps the previous episode's after a plain reset
+            env.unwrapped.reset(seed=ep["seed"], options=dict(reset_options(split, ep["index"]), reconfigure=True))
             state = env.unwrapped.get_state_dict()
             try:
                 with h5py.File(h5) as f:

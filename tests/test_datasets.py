@@ -158,6 +158,33 @@ def test_check_detects_an_episode_whose_seed_does_not_reproduce_its_start(datase
     assert any("does not give the recorded initial state" in p for p in problems)
 
 
+def test_check_rebuilds_a_task_that_draws_its_shapes_when_its_scene_is_built(tmp_path):
+    """EmptyContainer draws its two objects' shapes from the seed when the scene is built: the recorded start of a
+    one-shot episode is what a rebuilt env gives for its seed (a plain reset keeps the shapes drawn before)."""
+    import h5py
+
+    from manilong_ms.datasets import _check_initial_states
+    from manilong_ms.demos import make_demo_env
+
+    task, seed = "ManiLong-EmptyContainer-v1", episode_seed("oneshot", 0)
+    env = make_demo_env(task)
+    try:
+        env.unwrapped.reset(seed=seed, options=dict(reconfigure=True))
+        state = env.unwrapped.get_state_dict()
+    finally:
+        env.close()
+    path = f"{task}/oneshot/episode_000000.h5"
+    (tmp_path / path).parent.mkdir(parents=True)
+    with h5py.File(tmp_path / path, "w") as f:
+        for group, objects in state.items():
+            for name, value in objects.items():
+                f.create_dataset(f"traj_0/env_states/{group}/{name}", data=value.cpu().numpy())
+    info = dict(splits=dict(oneshot=dict(episodes=[dict(seed=seed, index=0, files=dict(h5=dict(path=path)))])))
+    assert _check_initial_states(tmp_path, task, info) == []
+    info["splits"]["oneshot"]["episodes"][0]["seed"] = seed + 1
+    assert _check_initial_states(tmp_path, task, info), "another seed's start is caught"
+
+
 @pytest.mark.slow
 def test_rules_decompose_real_open_drawer_demos_into_one_cycle(dataset):
     from manilong_ms.decompose import boundary_scores, decompose_rules
