@@ -59,6 +59,19 @@ def test_routing_walks_through_the_demonstration_in_order(policy):
     assert routed == list(range(policy.steps - 1))
 
 
+def test_a_confident_router_does_not_override_the_order_but_chooses_where_the_gripper_rules_it_out(policy, monkeypatch):
+    demo = policy.demo_record
+    policy.reset(demo)
+    monkeypatch.setattr(policy.router_net, "score", lambda *a: torch.arange(policy.steps)[None].float() * 100.0)
+    obs = _observation(demo, 0, 0.08)
+    assert policy.route(obs) == 0, "500 nats for the last frame do not outweigh the order"
+    closing = _closing_frame(policy)
+    _executed(policy, closing, gripper_open=True)  # the grasp's frame executed, the gripper open again
+    allowed = torch.isfinite(policy.route_prior(0.08))
+    assert not bool(allowed[closing + 1])
+    assert policy.route(obs) == int(torch.nonzero(allowed).max()), "the router's choice among the allowed frames"
+
+
 def test_an_open_gripper_is_never_routed_to_a_frame_that_carries(policy):
     policy.reset(policy.demo_record)
     closing = _closing_frame(policy)
@@ -114,7 +127,8 @@ def test_registration_carries_the_motion_on_only_within_one_interaction(policy):
 @torch.no_grad()
 def test_a_repeat_that_would_change_nothing_gives_way_to_the_next_frame(policy, monkeypatch):
     """Before contact the scene after an approach still looks like the frame before it (the cloud holds no robot):
-    a router insisting on the executed frame must not stall the episode there."""
+    a router insisting on the executed frame must not stall the episode there (the order decides here; at the
+    demo's last frame, which the order repeats, ``idle`` hands over to the runner-up)."""
     demo = policy.demo_record
     policy.reset(demo)
     first = _observation(demo, 0, float(demo.robot["gripper_opening"][demo.decisions[0]["step"]]))
@@ -129,6 +143,4 @@ def test_a_repeat_that_would_change_nothing_gives_way_to_the_next_frame(policy, 
     monkeypatch.setattr(policy.router_net, "score", insists_on_the_first_frame)
     arrived = Observation(first.xyz, first.rgb, first.qpos, approach.pose, first.gripper_opening)
     assert policy.act(arrived).demo_step == 1, "the arm is where frame 0 sends it: on to frame 1"
-    policy.reset(demo)
-    _executed(policy, 0, True)
-    assert policy.act(first).demo_step == 0, "the arm is not there yet: the repeat moves it, so it stands"
+    assert policy.idle(approach, arrived) and not policy.idle(approach, first), "a repeat that moves the arm stands"

@@ -76,10 +76,16 @@ from manilong_ms.vlm import VLMConfig, decompose_vlm
 MIN_REGION_POINTS = 16
 """a predicted region smaller than this is replaced by the region head's most probable points"""
 ORDER_PRIOR = 0.99
-"""routing's prior probability of the demo frame after the last executed one: the live episode walks through the
-demonstration, and the router's scores move it elsewhere only with strong evidence (log-odds over about 8 nats
-against the next frame; at 0.9, 5.7 nats, the SH-trained router sent StackBlocks' later picks back to the first
-one's frames, results/README.md)"""
+"""routing's prior probability of the demo frame after the last executed one (the others share the rest evenly): the
+live episode walks through the demonstration (at 0.9 the SH-trained router sent StackBlocks' later picks back to the
+first one's frames, results/README.md)"""
+ROUTER_FLOOR = 0.05
+"""the router's distribution over the demo frames is mixed with the uniform one at this weight before the prior joins
+it: its evidence against a frame is then at most log(1 + n (1 - floor) / floor) nats (6.4 for 33 frames), less than
+the order's log(ORDER_PRIOR (n - 1) / (1 - ORDER_PRIOR)) (8.1) for any n. Unbounded, the SH-trained router overrode
+the order on tasks it was not trained on with confident mistakes (PutShoesInBox: over 15 nats against the next frame
+at most of the lid's decisions, results/README.md). So the order decides wherever the gripper's state allows the
+next frame; where it does not, the router chooses among the frames it allows, and it names the runner-up"""
 IDLE_REPEAT = (0.01, 5.0)
 """(m, deg): a repeat of the frame executed last whose action would move the TCP less than this and leave the gripper
 as it is changes nothing, so the decision takes the next most probable frame. The cloud holds no robot points, so
@@ -212,7 +218,8 @@ class ManiLongShotPolicy(Policy):
         live_route = frame_clouds(row, collision, _identity(1), self.points["router"], self.device)
         state = robot_state(row["qpos"], torch.tensor([self.decision])).to(self.device)
         logits = self.router_net.score(self.route_steps, live_route.points, state)[0]
-        scores = logits[: self.steps - 1].log_softmax(-1) + self.route_prior(obs.gripper_opening)
+        router = (1 - ROUTER_FLOOR) * logits[: self.steps - 1].softmax(-1) + ROUTER_FLOOR / (self.steps - 1)
+        scores = router.log() + self.route_prior(obs.gripper_opening)
         ranked = scores.argsort(descending=True)
         self.runner_up = int(ranked[1]) if len(ranked) > 1 and bool(scores[ranked[1]].isfinite()) else None
         return int(ranked[0])
