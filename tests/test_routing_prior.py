@@ -64,7 +64,7 @@ def test_a_confident_router_does_not_override_the_order_but_chooses_where_the_gr
     policy.reset(demo)
     monkeypatch.setattr(policy.router_net, "score", lambda *a: torch.arange(policy.steps)[None].float() * 100.0)
     obs = _observation(demo, 0, 0.08)
-    assert policy.route(obs) == 0, "500 nats for the last frame do not outweigh the order"
+    assert policy.route(obs) == 0, "hundreds of nats for a later frame do not outweigh the order"
     closing = _closing_frame(policy)
     _executed(policy, closing, gripper_open=True)  # the grasp's frame executed, the gripper open again
     allowed = torch.isfinite(policy.route_prior(0.08))
