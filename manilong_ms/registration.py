@@ -81,6 +81,17 @@ class RegistrationConfig:
     falls apart into fragments)"""
     min_segment: int = 32
     """``contact_region``: a segment of fewer points is a fragment (a handle's few points), not an object"""
+    fragment_reach: float = 0.10
+    """``contact_region``: a segment of fewer than ``min_object`` points that is this far or further from the contact
+    is a fragment of a large fixture, not the object interacted with: the demo's 2048 points break an oven's body
+    seen at a grazing angle into a hundred of them, and the one taken for the tray's grasp lay 50 cm below it"""
+    min_object: int = 64
+    fixture_reach: float = 0.25
+    """``contact_region``: a segment of fewer than ``min_fixture`` points this far from the contact is a part of a
+    fixture too: the oven's floor taken for the door's push, 43 cm below it"""
+    min_fixture: int = 300
+    structure_eps: float = 0.05
+    """``contact_region``: DBSCAN's neighbourhood radius at which a fixture's fragments join into one segment"""
     held_radius: float = 0.04
     """``contact_region``: a segment with a point this near the closed gripper's TCP is what the hand holds"""
     grasp_fitness: float = 0.9
@@ -226,8 +237,30 @@ def contact_region(
     """A demo frame's invariant region from the demo's own motion: the segment of its cloud ``xyz`` (n, 3) nearest
     to ``contact`` (3,), where the interaction the frame's motion leads to happens, of those with at least
     ``min_segment`` points and not held (no point within ``held_radius`` of ``held_at``, the TCP while the gripper
-    is closed). Returns a mask (n,); all False when no segment qualifies."""
-    labels = segment_labels(_cloud(xyz, 0.0), cfg.region_eps)
+    is closed). Where that segment is a far fragment (``fragment_reach``, ``fixture_reach``), the fixture it is a
+    fragment of (its segment at ``structure_eps``), which moves as the contact does, unless the hand holds that.
+    Returns a mask (n,); all False when no segment qualifies."""
+    mask, distance = _nearest_segment(xyz, contact, held_at, cfg.region_eps, cfg)
+    size = int(mask.sum())
+    fragment = (distance > cfg.fragment_reach and size < cfg.min_object) or (
+        distance > cfg.fixture_reach and size < cfg.min_fixture
+    )
+    if not (math.isfinite(distance) and fragment):
+        return mask
+    labels = segment_labels(_cloud(xyz, 0.0), cfg.structure_eps)
+    ids, counts = np.unique(labels[mask], return_counts=True)
+    fixture = labels == ids[counts.argmax()]
+    if ids[counts.argmax()] < 0 or (held_at is not None and _holds(xyz[fixture], held_at, cfg)):
+        return mask
+    return fixture
+
+
+def _nearest_segment(
+    xyz: np.ndarray, contact: np.ndarray, held_at: np.ndarray | None, eps: float, cfg: RegistrationConfig
+) -> tuple[np.ndarray, float]:
+    """The segment (DBSCAN, ``eps``) of at least ``min_segment`` points, not held, nearest to ``contact``, and its
+    distance; (all False, inf) when none qualifies."""
+    labels = segment_labels(_cloud(xyz, 0.0), eps)
     best, nearest = None, math.inf
     for label in range(int(labels.max(initial=-1)) + 1):
         points = xyz[labels == label]
@@ -236,7 +269,7 @@ def contact_region(
         distance = float(np.linalg.norm(points - contact, axis=1).min())
         if distance < nearest:
             best, nearest = label, distance
-    return labels == best if best is not None else np.zeros(len(xyz), bool)
+    return (labels == best if best is not None else np.zeros(len(xyz), bool)), nearest
 
 
 def _holds(points: np.ndarray, tcp_at: np.ndarray, cfg: RegistrationConfig) -> bool:

@@ -189,6 +189,32 @@ def test_the_contact_region_is_the_whole_object_the_demos_motion_leads_to():
     assert not contact_region(xyz[-6:], contact).any(), "no segment qualifies: no region"
 
 
+def test_a_far_fragment_stands_for_the_fixture_it_belongs_to():
+    """Where no object lies near the contact (the tray's grasp, the hand hiding it), the nearest segment of enough
+    points can be a fragment of a fixture far away; the region is then the whole fixture, not the fragment. An
+    object 12 cm away (enough points) and a small object near the contact stay the region as they are, and so
+    does the fragment where the closed hand touches its fixture."""
+    rng = np.random.default_rng(6)
+    clumps = [np.array([0.0, y, 0.0]) + rng.normal(0, 0.004, (40, 3)) for y in np.arange(0.2, 0.51, 0.06)]
+    fixture = np.concatenate(clumps)  # 6 cm apart: fragments at region_eps, one at structure_eps
+    contact = np.array([0.0, 0.0, 0.0])
+    region = contact_region(fixture, contact)
+    assert region.all(), "the fixture, every fragment of it"
+    assert contact_region(fixture, contact, cfg=RegistrationConfig(fragment_reach=1.0)).sum() == 40, "one fragment"
+    box = box_points((0.0, -0.14, 0.02), (0.02, 0.02, 0.02), rng)  # 12 cm away
+    with_box = np.concatenate([fixture, box])
+    assert np.array_equal(contact_region(with_box, contact), np.arange(len(with_box)) >= len(fixture)), "the box"
+    small = np.array([0.0, -0.06, 0.0]) + rng.normal(0, 0.004, (40, 3))
+    with_small = np.concatenate([fixture, small])
+    assert np.array_equal(contact_region(with_small, contact), np.arange(len(with_small)) >= len(fixture))
+    floor = [np.array([x, 0.3, 0.0]) + rng.normal(0, 0.006, (200, 3)) for x in np.arange(-0.12, 0.13, 0.08)]
+    floor = np.concatenate(floor)  # a fixture's floor in large pieces, 30 cm from the contact
+    assert contact_region(floor, contact).all(), "however large the piece, that far it is a part of the fixture"
+    assert contact_region(floor, contact, cfg=RegistrationConfig(fixture_reach=1.0)).sum() == 200
+    pushed = contact_region(fixture, contact, held_at=np.array([0.0, 0.5, 0.03]))
+    assert pushed.sum() == 40, "the closed hand touches the fixture: it is not the region, the fragment stays"
+
+
 def test_a_sparsely_sampled_object_is_one_region_not_fragments():
     """The demo's 2048 points space a grocery box's faces about 2 cm apart: at ``region_eps`` it is one segment,
     where the live cloud's tighter ``segment_eps`` breaks it into noise and the dense object beside it is taken."""
