@@ -235,3 +235,25 @@ def test_positioning_brings_the_held_object_not_the_tcp_where_the_demos_went(dem
     assert np.abs(poses[True, "slipped"][:3, 3] - corrected[:3, 3]).max() < 1e-3, "the slip is taken out"
     assert np.abs(poses[True, "slipped"][:3, :3] - corrected[:3, :3]).max() < 0.01
     assert np.abs(poses[True, "still"][:3, 3] - poses[False, "still"][:3, 3]).max() < 1e-3, "no slip, no correction"
+
+
+@torch.no_grad()
+def test_the_oven_is_the_region_of_the_doors_push_and_of_the_trays_approach(oneshot_data):
+    """PutTrayInOven's demo: the oven's body falls apart into fragments in the demo's 2048 points, and the tray (17
+    of them, under the arm) is no segment. The region of the door's push (the hand closed on nothing beside the
+    handle) and of the tray's approach is the oven, not a fragment of its floor 30-55 cm away."""
+    from manilong_ms.policy.manilong import EMPTY_GRASP_BELOW, ManiLongShotPolicy
+
+    task = "ManiLong-PutTrayInOven-v1"
+    demo = load_demo(oneshot_data(task) / task / "oneshot" / "episode_000000.h5")
+    policy = ManiLongShotPolicy(regions="contact")
+    policy.reset(demo)
+    oven = [i for i, (name, _) in demo.id_map.items() if name.startswith("oven_")]
+    closed = policy.demo["gripper_open"] < 0.5
+    pushing = closed & (policy.demo_opening < EMPTY_GRASP_BELOW)
+    frames = [k for k in range(len(policy.regions)) if policy.carry[k] == "region" and k > 0]
+    assert any(pushing[k] for k in frames) and any(not closed[k] for k in frames)
+    for k in frames:
+        seg = demo.decisions[k]["seg"][: policy.regions.shape[1]]
+        mask = policy.regions[k].numpy()
+        assert mask.sum() > 1000 and np.isin(seg[mask], oven).mean() > 0.95, f"frame {k}: {int(mask.sum())} points"

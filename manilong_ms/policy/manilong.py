@@ -196,15 +196,17 @@ class ManiLongShotPolicy(Policy):
         """the second most probable frame of the last routing (None: ruled out)"""
 
     def contact_regions(self, masks: torch.Tensor) -> torch.Tensor:
-        """The region of every frame carried by its region from the demo's motion (``registration.contact_region``);
-        a frame where no segment qualifies keeps the network's region of ``masks``."""
+        """The region of every frame carried by its region from the demo's motion (``registration.contact_region``,
+        what the hand holds left out where the demo's fingers hold something); a frame where no segment qualifies
+        keeps the network's region of ``masks``."""
         masks = masks.clone()
         for k in range(len(masks)):
             if self.carry[k] != "region":
                 continue
             xyz = self.demo["xyz"][k, : masks.shape[1]].double().numpy()
             tcp = self.demo["tcp"][k].double().numpy()[:3, 3]
-            held_at = tcp if self.demo["gripper_open"][k] < 0.5 else None
+            holds = self.demo["gripper_open"][k] < 0.5 and self.demo_opening[k] >= EMPTY_GRASP_BELOW
+            held_at = tcp if holds else None  # a hand closed on nothing pushes what it touches
             contact = interaction_pose(self.demo, self.carry, k)[:3, 3]
             mask = contact_region(xyz, contact, held_at, self.registration)
             if mask.any():
