@@ -245,12 +245,13 @@ def contact_region(
     fragment = (distance > cfg.fragment_reach and size < cfg.min_object) or (
         distance > cfg.fixture_reach and size < cfg.min_fixture
     )
-    if not (math.isfinite(distance) and fragment):
+    if not (mask.any() and fragment):
         return mask
     labels = segment_labels(_cloud(xyz, 0.0), cfg.structure_eps)
     ids, counts = np.unique(labels[mask], return_counts=True)
-    fixture = labels == ids[counts.argmax()]
-    if ids[counts.argmax()] < 0 or (held_at is not None and _holds(xyz[fixture], held_at, cfg)):
+    label = ids[counts.argmax()]
+    fixture = labels == label
+    if label < 0 or (held_at is not None and _holds(xyz[fixture], held_at, cfg)):
         return mask
     return fixture
 
