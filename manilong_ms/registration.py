@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
+from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
 from manilong_ms.geometry import yaw_about
@@ -103,6 +104,24 @@ class RegistrationConfig:
     grasp_turn: float = 0.26
     """``grasp_offset``: radians (15 deg); a larger turn in the hand is another grasp (a symmetric shape taken by
     another face), not a slip"""
+    axis_points: int = 24
+    """``vertical_axis``: the fewest wall points (normal within 60 deg of horizontal) a surface of revolution is
+    told from"""
+    axis_normals: int = 10
+    """``vertical_axis``: the neighbours each point's normal is estimated from"""
+    axis_spread: float = 0.2
+    """``vertical_axis``: the most the wall's normals may pass the axis by, median, as a share of the wall's median
+    radius: a cylinder's pass it by the normals' noise (0.03-0.1), a box's faces by half their width (0.5)"""
+    axis_radius: float = 0.1
+    """``vertical_axis``: metres; a wider wall is a fixture's, not an object's turned on the table"""
+    axis_arc: float = math.pi / 2
+    """``vertical_axis``: radians of the circle the wall must span about the axis"""
+    axis_step: float = 0.02
+    """``vertical_axis``: metres between the heights at which the wall's radius is free (a cup's taper, a bottle's
+    shoulder) when the axis is fitted to the wall's points"""
+    axis_fit: float = 0.04
+    """``vertical_axis``: the most the wall's points may lie off that surface, median, as a share of its radius: a
+    cup's, a jar's, a bottle's lie 1-3 % off, a cube's 9-11 %, a mug's with its handle 8-10 %"""
 
 
 @dataclass(frozen=True)
@@ -327,6 +346,42 @@ def grasp_offset(
     if fitness < cfg.grasp_fitness or np.linalg.norm(D[:3, 3]) > cfg.grasp_offset or turn > cfg.grasp_turn:
         return np.eye(4)
     return D
+
+
+def vertical_axis(xyz: np.ndarray, cfg: RegistrationConfig = RegistrationConfig()) -> np.ndarray | None:
+    """Where ``xyz`` (n, 3), a region's points, stands on a vertical axis of revolution: (x, y) of the axis when
+    they are a surface of revolution about a vertical (a cup, a bottle, a jar, a bulb), None otherwise. Every
+    normal of such a surface meets its axis, so the axis is the vertical line the wall's normals (those not near
+    vertical: a lid's top says nothing) pass nearest, by least squares; the wall's points then place it (a circle
+    at every height, its radius free every ``axis_step``), as the normals of a sparse cloud are a few degrees
+    off. Such an object looks the same at any turn
+    about it, so no registration can say how far it turned: a partial view sets the turn it finds."""
+    pcd = _cloud(xyz, 0.0)
+    if len(pcd.points) < cfg.axis_points:
+        return None
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(cfg.axis_normals))
+    normals, points = np.asarray(pcd.normals), np.asarray(pcd.points)
+    wall = np.linalg.norm(normals[:, :2], axis=1) >= 0.5
+    if wall.sum() < cfg.axis_points:
+        return None
+    p, n = points[wall, :2], normals[wall, :2] / np.linalg.norm(normals[wall, :2], axis=1, keepdims=True)
+    # the plan line through p along n passes c by (c - p) x n
+    A = np.column_stack([n[:, 1], -n[:, 0]])
+    centre = np.linalg.lstsq(A, (p * A).sum(1), rcond=None)[0]
+    spread = np.median(np.abs(A @ centre - (p * A).sum(1)))
+    radius = float(np.median(np.linalg.norm(p - centre, axis=1)))
+    angles = np.sort(np.arctan2(p[:, 1] - centre[1], p[:, 0] - centre[0]))
+    span = 2 * math.pi - float(np.diff(np.append(angles, angles[0] + 2 * math.pi)).max())
+    if radius > cfg.axis_radius or spread > cfg.axis_spread * radius or span < cfg.axis_arc:
+        return None
+    z = points[wall, 2]
+    knots = np.linspace(z.min(), z.max(), max(2, math.ceil(np.ptp(z) / cfg.axis_step) + 1))
+
+    def off_wall(params: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(p - params[:2], axis=1) - np.interp(z, knots, params[2:])
+
+    fit = least_squares(off_wall, np.concatenate([centre, np.full(len(knots), radius)]))
+    return fit.x[:2] if np.median(np.abs(fit.fun)) <= cfg.axis_fit * radius else None
 
 
 def register_region(

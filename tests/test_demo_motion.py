@@ -257,3 +257,39 @@ def test_the_oven_is_the_region_of_the_doors_push_and_of_the_trays_approach(ones
         seg = demo.decisions[k]["seg"][: policy.regions.shape[1]]
         mask = policy.regions[k].numpy()
         assert mask.sum() > 1000 and np.isin(seg[mask], oven).mean() > 0.95, f"frame {k}: {int(mask.sum())} points"
+
+
+@torch.no_grad()
+def test_a_lid_is_grasped_facing_the_robot_as_in_the_demo_however_it_turned(demo):
+    """CloseJar's lid and jar are surfaces of revolution: how far one turned about its axis cannot be seen, so the
+    grasp keeps the demo's bearing from the robot's base. Spun about its own axis, the lid is gripped as in the
+    demo; the scene turned about the robot's base turns the grasp with it; the turned grasps offered where that one
+    cannot be reached go round the lid's axis."""
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+    from manilong_ms.tasks.base import ROBOT_BASE
+
+    policy = ManiLongShotPolicy()
+    policy.reset(demo)
+    regions = [k for k in range(len(policy.axes)) if policy.carry[k] == "region"]
+    assert regions and all(policy.axes[k] is not None for k in regions), "the lid's grasp and the jar's place"
+    k = regions[0]
+    lid = next(n for n in demo.decisions[k]["poses"] if n.startswith("jar_lid"))
+    axis = policy.axes[k]
+    assert np.linalg.norm(axis[:2] - demo.decisions[k]["poses"][lid][:2]) < 0.004, "the lid's axis"
+    demo_action = policy.demo["action"][k].double().numpy()
+    base = np.asarray(ROBOT_BASE.p, np.float64)
+    policy.route = lambda obs: k
+    for T, expected in (
+        (yaw_about(1.2, axis, axis), demo_action),  # spun about the lid's own axis: nothing to see
+        (yaw_about(0.5, base, base), yaw_about(0.5, base, base) @ demo_action),
+    ):
+        action = policy.act(_moved_observation(demo, k, T))
+        assert np.linalg.norm(action.pose[:3, 3] - expected[:3, 3]) < 0.005
+        assert np.degrees(np.arccos(np.clip((np.trace(expected[:3, :3].T @ action.pose[:3, :3]) - 1) / 2, -1, 1))) < 3
+        live_axis = T[:3, :3] @ axis + T[:3, 3]
+        for turned, turn in zip(action.equivalents, SYMMETRY_TURNS, strict=True):
+            about_axis = yaw_about(turn, live_axis, live_axis)
+            np.testing.assert_allclose(turned[:3, :3], about_axis[:3, :3] @ action.pose[:3, :3], atol=1e-9)
+            np.testing.assert_allclose(turned[:3, 3], (about_axis @ action.pose)[:3, 3], atol=0.003)
+        policy.reset(demo)
+        policy.route = lambda obs: k

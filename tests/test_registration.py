@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from manilong_ms.geometry import yaw_about
-from manilong_ms.registration import RegistrationConfig, contact_region, four_dof, grasp_offset, register_region
+from manilong_ms.registration import (
+    RegistrationConfig,
+    contact_region,
+    four_dof,
+    grasp_offset,
+    register_region,
+    vertical_axis,
+)
 
 
 def box_points(center, half, rng, n=600, yaw=0.0) -> np.ndarray:
@@ -254,3 +261,36 @@ def test_the_grasp_offset_is_where_the_held_object_sits_in_the_live_hand_against
     assert np.array_equal(grasp_offset(empty, demo_tcp, empty, live_tcp), np.eye(4))
     far = yaw_about(0.0, np.zeros(3), np.array([0.0, 0.0, 0.03]))  # another object, not a slip
     assert np.array_equal(grasp_offset(demo, demo_tcp, _held_scene(far, live_tcp, rng), live_tcp), np.eye(4))
+
+
+def _revolved(profile, rng, n=400, centre=(0.3, -0.2), arc=(-2.6, 2.6)) -> np.ndarray:
+    """n points of the surface of revolution of ``profile`` (height -> radius) about the vertical through
+    ``centre``, seen round ``arc`` (radians)."""
+    theta, z = rng.uniform(*arc, n), rng.uniform(0.0, 0.14, n)
+    r = profile(z)
+    return np.column_stack([centre[0] + r * np.cos(theta), centre[1] + r * np.sin(theta), z])
+
+
+def test_a_surface_of_revolution_stands_on_its_vertical_axis_and_nothing_else_does():
+    """A tapered cup, a bottle with a shoulder and a jar with its lid's top are surfaces of revolution: their axis,
+    to the millimetre, from points round part of them; a cube, a mug's handle, a flat wall and a cup lying on its
+    side are none."""
+    rng = np.random.default_rng(7)
+    cup = _revolved(lambda z: 0.03 + 0.118 * z, rng)
+    bottle = _revolved(lambda z: np.where(z < 0.08, 0.035, np.maximum(0.035 - 0.5 * (z - 0.08), 0.012)), rng)
+    lid = np.column_stack([0.3 + rng.uniform(-0.03, 0.03, (300, 2)) * [1, 1], np.full(300, 0.14)])
+    lid = lid[np.linalg.norm(lid[:, :2] - [0.3, 0.0], axis=1) < 0.035] + [0.0, -0.2, 0.0]
+    jar = np.concatenate([_revolved(lambda z: np.full_like(z, 0.036), rng), lid])
+    for name, points in (("cup", cup), ("bottle", bottle), ("jar", jar), ("sparse cup", cup[:60])):
+        axis = vertical_axis(points)
+        assert axis is not None and np.linalg.norm(axis - [0.3, -0.2]) < 1e-3, f"{name}: {axis}"
+    cube = box_points((0.3, -0.2, 0.02), (0.02, 0.02, 0.02), rng)
+    u, v = rng.uniform(-np.pi / 2, np.pi / 2, 80), rng.uniform(0, 2 * np.pi, 80)  # a half torus on the wall
+    ring = 0.03 + 0.006 * np.cos(v)
+    handle = np.column_stack([0.333 + ring * np.cos(u), -0.2 + 0.006 * np.sin(v), 0.07 + ring * np.sin(u)])
+    mug = np.concatenate([_revolved(lambda z: np.full_like(z, 0.033), rng, n=300), handle])
+    wall = np.column_stack([np.full(300, 0.3), rng.uniform(-0.1, 0.1, 300), rng.uniform(0.0, 0.1, 300)])
+    lying = cup[:, [2, 1, 0]]  # its axis along x
+    for name, points in (("cube", cube), ("mug", mug), ("wall", wall), ("lying cup", lying)):
+        assert vertical_axis(points) is None, name
+    assert vertical_axis(cup[:20]) is None, "too few points to tell"

@@ -31,6 +31,7 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 from typing import Literal
@@ -42,7 +43,7 @@ from manilong_ms.checkpoint import default_run, load_model
 from manilong_ms.decompose import STAGES
 from manilong_ms.demos import Demo
 from manilong_ms.frames import demo_signals, frame_clouds, previous_collision
-from manilong_ms.geometry import poses_near
+from manilong_ms.geometry import poses_near, yaw_about
 from manilong_ms.models.routing import robot_state
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy.base import (
@@ -63,6 +64,7 @@ from manilong_ms.policy.base import (
     observation_row,
     register_policy,
     relative_pose,
+    turned_about_object,
 )
 from manilong_ms.registration import (
     RegionRegistration,
@@ -70,7 +72,9 @@ from manilong_ms.registration import (
     contact_region,
     grasp_offset,
     register_region,
+    vertical_axis,
 )
+from manilong_ms.tasks.base import ROBOT_BASE
 from manilong_ms.vlm import VLMConfig, decompose_vlm
 
 MIN_REGION_POINTS = 16
@@ -183,6 +187,12 @@ class ManiLongShotPolicy(Policy):
             masks[small] = masks[small].scatter(1, top[small], True)
             if self.region_source == "contact":
                 masks = self.contact_regions(masks)
+            registers = self.estimator != "learned"
+            self.axes = [
+                self.region_axis(i, masks[i]) if registers and self.carry[i] == "region" else None
+                for i in range(len(masks))
+            ]
+            """per frame, a point on the vertical axis its region is a surface of revolution about, or None"""
         self.regions = masks
         if self.routes:
             with self._timed("demo-routing"):
@@ -212,6 +222,14 @@ class ManiLongShotPolicy(Policy):
             if mask.any():
                 masks[k] = torch.from_numpy(mask)
         return masks
+
+    def region_axis(self, k: int, mask: torch.Tensor) -> np.ndarray | None:
+        """A point (3,) on the vertical axis demo frame ``k``'s region is a surface of revolution about
+        (``registration.vertical_axis``: a cup, a jar, a bottle), at the region's mean height; None where it is
+        none."""
+        region = self.demo["xyz"][k, : len(mask)].double().numpy()[mask.numpy()]
+        axis = vertical_axis(region, self.registration)
+        return None if axis is None else np.array([*axis, region[:, 2].mean()])
 
     def route(self, obs: Observation) -> int | None:
         """The demo frame to imitate at this decision (None: the demo is done)."""
@@ -294,8 +312,9 @@ class ManiLongShotPolicy(Policy):
     def imitate(self, k: int, obs: Observation) -> Action:
         """Demo frame ``k``'s action in the live scene."""
         action_k = self.demo["action"][k].double().numpy()
+        equivalents: tuple[np.ndarray, ...] = ()
         if self.carry[k] == "region":
-            target = self.region_pose(k, obs, action_k)
+            target, equivalents = self.region_pose(k, obs, action_k)
         else:
             demo_tcp = self.demo["tcp"][k].double().numpy()
             target = relative_pose(self.carry[k], obs.tcp_pose, demo_tcp, action_k, self.hand_turn.offset)
@@ -305,6 +324,7 @@ class ManiLongShotPolicy(Policy):
             collision=bool(self.demo["collision"][k]),
             demo_step=k,
             gripper_command=float(self.demo["action_gripper_command"][k]),
+            equivalents=equivalents,
         )
 
     def idle(self, action: Action, obs: Observation) -> bool:
@@ -312,9 +332,10 @@ class ManiLongShotPolicy(Policy):
         commanded last."""
         return action.gripper_open == self.gripper_open and poses_near(action.pose, obs.tcp_pose, *IDLE_REPEAT)
 
-    def region_pose(self, k: int, obs: Observation, action_k: np.ndarray) -> np.ndarray:
+    def region_pose(self, k: int, obs: Observation, action_k: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
         """Demo frame ``k``'s action ``action_k`` carried by its region: where the estimator finds the region in the
-        live cloud."""
+        live cloud; and, for a region that is a surface of revolution, the poses turned about its axis
+        (``Action.equivalents``)."""
         pm = self.points["matcher"]
         collision = torch.tensor([self.last_collision])
         learned = None
@@ -329,9 +350,14 @@ class ManiLongShotPolicy(Policy):
                 pose = match.pose(self.demo["action"][k : k + 1].float().to(self.device))
             target = pose.transform[0].double().cpu().numpy()
             learned = target @ np.linalg.inv(action_k)
+        axis = None
         if self.estimator != "learned":
             with self._timed("registration"):
-                target = self.register(k, obs, learned).transform @ action_k
+                motion = self.register(k, obs, learned).transform
+                if self.axes[k] is not None:
+                    motion = self.facing_robot(motion, self.axes[k])
+                    axis = motion[:3, :3] @ self.axes[k] + motion[:3, 3]
+                target = motion @ action_k
         target = self.hand_turn.live(target)
         if self.positioning and not self.gripper_open and self.demo["gripper_open"][k] < 0.5:
             with self._timed("registration"):  # the demo's hand turned as the live one is: the offset is a slip
@@ -340,7 +366,23 @@ class ManiLongShotPolicy(Policy):
                     self.demo["xyz"][k].double().numpy(), demo_tcp, obs.xyz, obs.tcp_pose, self.registration
                 )
             target = target @ np.linalg.inv(offset)
-        return target
+        if axis is None:
+            return target, ()
+        at_axis = np.eye(4)
+        at_axis[:3, 3] = axis
+        return target, turned_about_object(target, np.linalg.inv(target) @ at_axis, (0, "z"))
+
+    def facing_robot(self, motion: np.ndarray, axis: np.ndarray) -> np.ndarray:
+        """``motion`` (4, 4) of a region that is a surface of revolution about the vertical through ``axis`` (3,),
+        with its turn about that axis, which no registration can see (a partial view sets the one it finds), chosen
+        so that the region faces the robot's base as it did in the demo: the demo's grasp, reached as the demo
+        reached it. The last registration keeps that motion (the next frame's prior)."""
+        live = motion[:3, :3] @ axis + motion[:3, 3]
+        base = np.asarray(ROBOT_BASE.p, np.float64)
+        bearing = math.atan2(*(live - base)[1::-1]) - math.atan2(*(axis - base)[1::-1])
+        motion = yaw_about(bearing, axis, live)
+        self.last_registration = replace(self.last_registration, transform=motion)
+        return motion
 
     def register(self, k: int, obs: Observation, learned: np.ndarray | None) -> RegionRegistration:
         """Geometric registration of demo frame ``k``'s predicted region onto the live cloud; ``learned`` (the
