@@ -264,7 +264,7 @@ def test_a_lid_is_grasped_facing_the_robot_as_in_the_demo_however_it_turned(demo
     """CloseJar's lid and jar are surfaces of revolution: how far one turned about its axis cannot be seen, so the
     grasp keeps the demo's bearing from the robot's base. Spun about its own axis, the lid is gripped as in the
     demo; the scene turned about the robot's base turns the grasp with it; the turned grasps offered where that one
-    cannot be reached go round the lid's axis."""
+    cannot be reached go round the lid's axis. Once gripped, the lid's axis is known in the hand."""
     from manilong_ms.policy.manilong import ManiLongShotPolicy
     from manilong_ms.tasks.base import ROBOT_BASE
 
@@ -273,6 +273,10 @@ def test_a_lid_is_grasped_facing_the_robot_as_in_the_demo_however_it_turned(demo
     regions = [k for k in range(len(policy.axes)) if policy.carry[k] == "region"]
     assert regions and all(policy.axes[k] is not None for k in regions), "the lid's grasp and the jar's place"
     k = regions[0]
+    closed = [i for i in range(len(policy.axes)) if policy.demo["gripper_open"][i] < 0.5]
+    assert closed and all(policy.held_axes[i] is None for i in range(len(policy.axes)) if i not in closed)
+    for i in closed:  # the lid, gripped from above at its centre: its axis is the TCP's approach line
+        assert np.linalg.norm(policy.held_axes[i][:2, 3]) < 0.005, f"frame {i}: {policy.held_axes[i][:3, 3]}"
     lid = next(n for n in demo.decisions[k]["poses"] if n.startswith("jar_lid"))
     axis = policy.axes[k]
     assert np.linalg.norm(axis[:2] - demo.decisions[k]["poses"][lid][:2]) < 0.004, "the lid's axis"

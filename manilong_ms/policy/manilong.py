@@ -193,6 +193,7 @@ class ManiLongShotPolicy(Policy):
                 for i in range(len(masks))
             ]
             """per frame, a point on the vertical axis its region is a surface of revolution about, or None"""
+            self.held_axes = self.held_object_axes()
         self.regions = masks
         if self.routes:
             with self._timed("demo-routing"):
@@ -230,6 +231,22 @@ class ManiLongShotPolicy(Policy):
         region = self.demo["xyz"][k, : len(mask)].double().numpy()[mask.numpy()]
         axis = vertical_axis(region, self.registration)
         return None if axis is None else np.array([*axis, region[:, 2].mean()])
+
+    def held_object_axes(self) -> list[np.ndarray | None]:
+        """Per frame, where the demo's hand holds an object whose region, when the hand went to grip it, was a
+        surface of revolution: the frame (4, 4) of its axis (vertical when gripped) in the demo TCP's frame, which
+        the grip keeps; None elsewhere."""
+        held, gripped, axes = None, None, []
+        for k, axis in enumerate(self.axes):
+            if self.demo["gripper_open"][k] > 0.5:
+                held = None
+                gripped = axis if self.carry[k] == "region" else gripped
+            elif held is None and gripped is not None and self.demo_opening[k] >= EMPTY_GRASP_BELOW:
+                at_axis = np.eye(4)
+                at_axis[:3, 3] = gripped
+                held, gripped = np.linalg.inv(self.demo["tcp"][k].double().numpy()) @ at_axis, None
+            axes.append(held)
+        return axes
 
     def route(self, obs: Observation) -> int | None:
         """The demo frame to imitate at this decision (None: the demo is done)."""
@@ -335,7 +352,7 @@ class ManiLongShotPolicy(Policy):
     def region_pose(self, k: int, obs: Observation, action_k: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
         """Demo frame ``k``'s action ``action_k`` carried by its region: where the estimator finds the region in the
         live cloud; and, for a region that is a surface of revolution, the poses turned about its axis
-        (``Action.equivalents``)."""
+        (``Action.equivalents``), or, while the hand holds an object that is one, turned about the object's."""
         pm = self.points["matcher"]
         collision = torch.tensor([self.last_collision])
         learned = None
@@ -366,11 +383,14 @@ class ManiLongShotPolicy(Policy):
                     self.demo["xyz"][k].double().numpy(), demo_tcp, obs.xyz, obs.tcp_pose, self.registration
                 )
             target = target @ np.linalg.inv(offset)
-        if axis is None:
-            return target, ()
-        at_axis = np.eye(4)
-        at_axis[:3, 3] = axis
-        return target, turned_about_object(target, np.linalg.inv(target) @ at_axis, (0, "z"))
+        if axis is not None:
+            at_axis = np.eye(4)
+            at_axis[:3, 3] = axis
+            return target, turned_about_object(target, np.linalg.inv(target) @ at_axis, (0, "z"))
+        if self.held_axes[k] is not None:  # put down turned about the held object's own axis
+            in_hand = np.linalg.inv(self.hand_turn.offset) @ self.held_axes[k]
+            return target, turned_about_object(target, in_hand, (0, "z"))
+        return target, ()
 
     def facing_robot(self, motion: np.ndarray, axis: np.ndarray) -> np.ndarray:
         """``motion`` (4, 4) of a region that is a surface of revolution about the vertical through ``axis`` (3,),
