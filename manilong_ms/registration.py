@@ -354,8 +354,8 @@ def vertical_axis(xyz: np.ndarray, cfg: RegistrationConfig = RegistrationConfig(
     normal of such a surface meets its axis, so the axis is the vertical line the wall's normals (those not near
     vertical: a lid's top says nothing) pass nearest, by least squares; the wall's points then place it (a circle
     at every height, its radius free every ``axis_step``), as the normals of a sparse cloud are a few degrees
-    off. Such an object looks the same at any turn
-    about it, so no registration can say how far it turned: a partial view sets the turn it finds."""
+    off. Such an object looks the same at any turn about it, so no registration can say how far it turned: a
+    partial view sets the turn it finds."""
     pcd = _cloud(xyz, 0.0)
     if len(pcd.points) < cfg.axis_points:
         return None
@@ -367,8 +367,9 @@ def vertical_axis(xyz: np.ndarray, cfg: RegistrationConfig = RegistrationConfig(
     p, n = points[wall, :2], normals[wall, :2] / np.linalg.norm(normals[wall, :2], axis=1, keepdims=True)
     # the plan line through p along n passes c by (c - p) x n
     A = np.column_stack([n[:, 1], -n[:, 0]])
-    centre = np.linalg.lstsq(A, (p * A).sum(1), rcond=None)[0]
-    spread = np.median(np.abs(A @ centre - (p * A).sum(1)))
+    b = (p * A).sum(1)
+    centre = np.linalg.lstsq(A, b, rcond=None)[0]
+    spread = np.median(np.abs(A @ centre - b))
     radius = float(np.median(np.linalg.norm(p - centre, axis=1)))
     angles = np.sort(np.arctan2(p[:, 1] - centre[1], p[:, 0] - centre[0]))
     span = 2 * math.pi - float(np.diff(np.append(angles, angles[0] + 2 * math.pi)).max())

@@ -278,7 +278,7 @@ def test_a_lid_is_grasped_facing_the_robot_as_in_the_demo_however_it_turned(demo
     for i in closed:  # the lid, gripped from above at its centre: its axis is the TCP's approach line
         assert np.linalg.norm(policy.held_axes[i][:2, 3]) < 0.005, f"frame {i}: {policy.held_axes[i][:3, 3]}"
     lid = next(n for n in demo.decisions[k]["poses"] if n.startswith("jar_lid"))
-    axis = policy.axes[k]
+    axis = policy.axes[k][:3, 3]
     assert np.linalg.norm(axis[:2] - demo.decisions[k]["poses"][lid][:2]) < 0.004, "the lid's axis"
     demo_action = policy.demo["action"][k].double().numpy()
     base = np.asarray(ROBOT_BASE.p, np.float64)

@@ -192,7 +192,7 @@ class ManiLongShotPolicy(Policy):
                 self.region_axis(i, masks[i]) if registers and self.carry[i] == "region" else None
                 for i in range(len(masks))
             ]
-            """per frame, a point on the vertical axis its region is a surface of revolution about, or None"""
+            """per frame, the frame (4, 4) of the vertical axis its region is a surface of revolution about, or None"""
             self.held_axes = self.held_object_axes()
         self.regions = masks
         if self.routes:
@@ -225,12 +225,12 @@ class ManiLongShotPolicy(Policy):
         return masks
 
     def region_axis(self, k: int, mask: torch.Tensor) -> np.ndarray | None:
-        """A point (3,) on the vertical axis demo frame ``k``'s region is a surface of revolution about
-        (``registration.vertical_axis``: a cup, a jar, a bottle), at the region's mean height; None where it is
-        none."""
+        """The frame (4, 4; world axes, its origin at the region's mean height) of the vertical axis demo frame
+        ``k``'s region is a surface of revolution about (``registration.vertical_axis``: a cup, a jar, a bottle);
+        None where it is none."""
         region = self.demo["xyz"][k, : len(mask)].double().numpy()[mask.numpy()]
         axis = vertical_axis(region, self.registration)
-        return None if axis is None else np.array([*axis, region[:, 2].mean()])
+        return None if axis is None else yaw_about(0.0, np.zeros(3), np.array([*axis, region[:, 2].mean()]))
 
     def held_object_axes(self) -> list[np.ndarray | None]:
         """Per frame, where the demo's hand holds an object whose region, when the hand went to grip it, was a
@@ -242,9 +242,7 @@ class ManiLongShotPolicy(Policy):
                 held = None
                 gripped = axis if self.carry[k] == "region" else gripped
             elif held is None and gripped is not None and self.demo_opening[k] >= EMPTY_GRASP_BELOW:
-                at_axis = np.eye(4)
-                at_axis[:3, 3] = gripped
-                held, gripped = np.linalg.inv(self.demo["tcp"][k].double().numpy()) @ at_axis, None
+                held, gripped = np.linalg.inv(self.demo["tcp"][k].double().numpy()) @ gripped, None
             axes.append(held)
         return axes
 
@@ -372,8 +370,8 @@ class ManiLongShotPolicy(Policy):
             with self._timed("registration"):
                 motion = self.register(k, obs, learned).transform
                 if self.axes[k] is not None:
-                    motion = self.facing_robot(motion, self.axes[k])
-                    axis = motion[:3, :3] @ self.axes[k] + motion[:3, 3]
+                    motion = self.facing_robot(motion, self.axes[k][:3, 3])
+                    axis = motion @ self.axes[k]
                 target = motion @ action_k
         target = self.hand_turn.live(target)
         if self.positioning and not self.gripper_open and self.demo["gripper_open"][k] < 0.5:
@@ -384,9 +382,7 @@ class ManiLongShotPolicy(Policy):
                 )
             target = target @ np.linalg.inv(offset)
         if axis is not None:
-            at_axis = np.eye(4)
-            at_axis[:3, 3] = axis
-            return target, turned_about_object(target, np.linalg.inv(target) @ at_axis, (0, "z"))
+            return target, turned_about_object(target, np.linalg.inv(target) @ axis, (0, "z"))
         if self.held_axes[k] is not None:  # put down turned about the held object's own axis
             in_hand = np.linalg.inv(self.hand_turn.offset) @ self.held_axes[k]
             return target, turned_about_object(target, in_hand, (0, "z"))
