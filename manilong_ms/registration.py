@@ -16,15 +16,17 @@ clustering and ICP.
    the best, projected again.
 4. **Choice.** The region's fitness (the share of its points with a live point within ``inlier``) decides; hypotheses
    within ``tie`` of the best are equal, as symmetric objects (a cube a quarter turn off, a cup at any angle) and
-   same-shape objects give. A fit whose inliers are mostly of a colour that another object of the demo has, and the
-   region has not (``claimed``), is that other object and is dropped while another fit stands: StackCups' base cup
-   keeps its colour while the cups to pick get new ones. Of those left, the ones whose inliers also match in colour
-   (within ``tie`` of the best colour fitness) are kept: a cube like the target's but of another colour is a worse
-   fit. Colour only breaks ties, as a task may give its other objects new colours in every layout (StackCups' cups 1
-   and 3). Of what is left, the one that moves the region least wins (its translation plus ``turn_cost`` metres per
-   radian): least from the demo, or, given a ``prior`` (the policy passes the previous decision's motion when this
-   decision imitates the next demo frame: the same interaction goes on), least from where the prior puts it, so that
-   among same-shape objects the one the interaction started on stays chosen.
+   same-shape objects give. A fit that puts the region where the live hand put an object down, when the demo's region
+   was not where the demo's hand did (``occupied``), is that object (StackCups' third cup is not the stack) and is
+   dropped while another fit stands. A fit whose inliers are mostly of a colour that another object of the demo has,
+   and the region has not (``claimed``), is that other object and is dropped while another fit stands: StackCups'
+   base cup keeps its colour while the cups to pick get new ones. Of those left, the ones whose inliers also match in
+   colour (within ``tie`` of the best colour fitness) are kept: a cube like the target's but of another colour is a
+   worse fit. Colour only breaks ties, as a task may give its other objects new colours in every layout (StackCups'
+   cups 1 and 3). Of what is left, the one that moves the region least wins (its translation plus ``turn_cost``
+   metres per radian): least from the demo, or, given a ``prior`` (the policy passes the previous decision's motion
+   when this decision imitates the next demo frame: the same interaction goes on), least from where the prior puts
+   it, so that among same-shape objects the one the interaction started on stays chosen.
 """
 
 from __future__ import annotations
@@ -76,6 +78,10 @@ class RegistrationConfig:
     claimed: float = 0.5
     """of equally good fits, one whose inliers are over this share of another demo object's colour (and not the
     region's) is that object, and is dropped while another fit is not"""
+    occupied: float = 0.06
+    """metres, horizontally: of equally good fits, one that puts the region's centroid this near a place where the
+    live hand put an object down (``register_region``'s ``occupied``) is that object, and is dropped while another fit
+    is not: StackCups' third cup is not the stack the second was put on"""
     region_eps: float = 0.025
     """``contact_region``: DBSCAN's neighbourhood radius for the demo cloud's segments; wider than ``segment_eps``,
     as the region network's 2048 demo points are sparser than the live cloud (at 2 cm a grocery box or the safe
@@ -395,13 +401,16 @@ def register_region(
     demo_rgb: np.ndarray | None = None,
     live_rgb: np.ndarray | None = None,
     prior: np.ndarray | None = None,
+    occupied: list[np.ndarray] | None = None,
 ) -> RegionRegistration:
     """Registers the region (its points in the demo frame, ``region_xyz`` (n, 3)) onto the live cloud
     (``live_xyz`` (m, 3)), its context taken from the demo frame's whole cloud ``demo_xyz``; with the clouds'
     colours (uint8 RGB, all three or none), inliers must also match in colour. ``places``: where to look for the
     region's centroid (default: where it was in the demo, and every live segment that could hold it). ``prior``:
     the motion expected (the previous decision's, when it imitated the demo frame before this one): where it puts
-    the region is one more place, and ties go to the least motion from it instead of from the demo."""
+    the region is one more place, and ties go to the least motion from it instead of from the demo. ``occupied``: (x, y)
+    of places where the live hand put an object down that the demo's region was not at (the caller decides):
+    a tie that puts the region within ``occupied`` of one is that object."""
     if len(region_xyz) == 0 or len(live_xyz) == 0:
         raise ValueError(f"registration needs points: the region has {len(region_xyz)}, the live cloud {len(live_xyz)}")
     colored = region_rgb is not None and demo_rgb is not None and live_rgb is not None
@@ -447,6 +456,11 @@ def register_region(
         hypotheses.append((fitness, color, context_fitness >= best_context - cfg.tie, rmse, T, claimed))
     best = max(h[0] for h in hypotheses)
     equal = [h for h in hypotheses if h[0] >= best - cfg.tie and h[2]] or [max(hypotheses, key=lambda h: h[0])]
+    if occupied:  # what the hand put down there, not the region
+        put = np.asarray(occupied)
+        equal = [
+            h for h in equal if np.linalg.norm(put - (h[4] @ [*pivot, 1])[:2], axis=1).min() >= cfg.occupied
+        ] or equal
     # a fit mostly of another demo object's colour is that object (StackCups' base cup keeps its colour)
     equal = [h for h in equal if h[5] <= cfg.claimed] or equal
     best_color = max(h[1] for h in equal)  # of equally good fits, those of the region's colour

@@ -181,6 +181,21 @@ def test_a_same_shape_object_of_another_demo_objects_colour_is_that_object():
     assert errors(unclaimed.transform, truth, region.mean(0))[0] > 10.0, "else the least motion takes the base"
 
 
+def test_a_same_shape_object_where_the_hand_put_one_down_is_that_one():
+    """StackCups' third cup: the stack the second cup was put on looks like a cup too and is nearer to where the
+    demo's third cup stood; given where the live hand put an object down, the free cup is the region."""
+    rng = np.random.default_rng(8)
+    half = (0.02, 0.02, 0.04)
+    region = box_points([0.0, 0.0, 0.04], half, rng)
+    free, truth = moved(box_points([0.0, 0.0, 0.04], half, rng), 0.3, (-0.35, 0.1, 0.0), region.mean(0))
+    stack, _ = moved(box_points([0.0, 0.0, 0.04], half, rng), 0.0, (0.15, 0.0, 0.0), region.mean(0))
+    live = np.concatenate([free, stack])
+    nearest = register_region(region, region, live)
+    assert errors(nearest.transform, truth, region.mean(0))[0] > 10.0, "else the least motion does not take the stack"
+    put = register_region(region, region, live, occupied=[stack.mean(0)[:2] + [0.03, 0.0]])
+    assert errors(put.transform, truth, region.mean(0))[0] < 0.5
+
+
 def test_the_contact_region_is_the_whole_object_the_demos_motion_leads_to():
     rng = np.random.default_rng(4)
     target = box_points((0.0, 0.0, 0.02), (0.02, 0.02, 0.02), rng)

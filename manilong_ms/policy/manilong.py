@@ -203,6 +203,8 @@ class ManiLongShotPolicy(Policy):
         self.decision, self.gripper_open, self.last_collision, self.last_step = 0, True, True, -1
         self.last_registration: RegionRegistration | None = None
         self.hand_turn = HandTurn()
+        self.put_down: list[tuple[np.ndarray, np.ndarray]] = []
+        """(x, y) of the TCP where the demo's and the live hand let go of what they held, per release so far"""
         self.runner_up: int | None = None
         """the second most probable frame of the last routing (None: ruled out)"""
 
@@ -412,8 +414,12 @@ class ManiLongShotPolicy(Policy):
             places = [learned[:3, :3] @ pivot + learned[:3, 3]]
         live_xyz, live_rgb = np.asarray(obs.xyz), np.asarray(obs.rgb)
         prior = self.last_registration.transform if self.continues(k) and self.last_registration else None
+        centroid = region.mean(0)[:2]  # the live hand's put-downs where the demo's region was not
+        occupied = [
+            live for demo, live in self.put_down if np.linalg.norm(centroid - demo) >= self.registration.occupied
+        ]
         self.last_registration = register_region(
-            region, demo_xyz, live_xyz, self.registration, places, region_rgb, demo_rgb, live_rgb, prior
+            region, demo_xyz, live_xyz, self.registration, places, region_rgb, demo_rgb, live_rgb, prior, occupied
         )
         return self.last_registration
 
@@ -427,7 +433,16 @@ class ManiLongShotPolicy(Policy):
 
     def follow(self, action: Action) -> None:
         """Takes ``action`` as what was executed at this decision: its gripper command and collision flag are the
-        next decision's input features (an oracle-driven diagnosis executes other actions than this policy's)."""
+        next decision's input features (an oracle-driven diagnosis executes other actions than this policy's); where
+        it lets go of what the demo's hand held, the place is kept (``put_down``)."""
+        k = action.demo_step
+        if (
+            action.gripper_open
+            and not self.gripper_open
+            and k is not None
+            and self.demo_opening[k] >= EMPTY_GRASP_BELOW
+        ):
+            self.put_down.append((self.demo["action"][k, :2, 3].double().numpy(), action.pose[:2, 3].copy()))
         self.gripper_open, self.last_collision = action.gripper_open, action.collision
         self.hand_turn.executed(action)
         if action.demo_step is not None:
