@@ -75,6 +75,9 @@ class RegistrationConfig:
     """hypotheses whose fitness is within this of the best are equally good"""
     turn_cost: float = 0.05
     """metres of translation a radian of turn counts as when the least motion breaks a tie"""
+    fits: float = 0.1
+    """hypotheses whose fitness is within this of the best fit the region's shape (identical cubes seen from
+    different sides differ by up to 0.08)"""
     claimed: float = 0.5
     """of equally good fits, one whose inliers are over this share of another demo object's colour (and not the
     region's) is that object, and is dropped while another fit is not"""
@@ -445,17 +448,14 @@ def register_region(
             fits.append((live.fitness(context, T)[0], T))
         top = max(f[0] for f in fits)
         coarse.append(min((f for f in fits if f[0] >= top - cfg.tie), key=lambda f: cost(f[1])))
-    best_context = max(h[0] for h in coarse)
-    # refined: every place whose context fits about as well as the best, and the best fit
-    equals = [h for h in coarse if h[0] >= best_context - cfg.tie]
     claims = _claims(region, np.asarray(demo_xyz)[~near], np.asarray(demo_rgb)[~near], cfg) if colored else None
-    hypotheses = []
-    for context_fitness, T in [*equals, max(coarse, key=lambda h: h[0])]:
+    hypotheses = []  # refined on the region from every place: (fitness, colour, context fitness, rmse, T, claimed)
+    for context_fitness, T in coarse:
         T = _icp(region, live.pcd, T, cfg.fine_distance, pivot)
         fitness, color, rmse, claimed = live.fitness(region, T, claims)
-        hypotheses.append((fitness, color, context_fitness >= best_context - cfg.tie, rmse, T, claimed))
+        hypotheses.append((fitness, color, context_fitness, rmse, T, claimed))
     best = max(h[0] for h in hypotheses)
-    equal = [h for h in hypotheses if h[0] >= best - cfg.tie and h[2]] or [max(hypotheses, key=lambda h: h[0])]
+    equal = [h for h in hypotheses if h[0] >= best - cfg.fits]  # those that fit the region's shape
     if occupied:  # what the hand put down there, not the region
         put = np.asarray(occupied)
         equal = [
@@ -463,7 +463,9 @@ def register_region(
         ] or equal
     # a fit mostly of another demo object's colour is that object (StackCups' base cup keeps its colour)
     equal = [h for h in equal if h[5] <= cfg.claimed] or equal
-    best_color = max(h[1] for h in equal)  # of equally good fits, those of the region's colour
-    equal = [h for h in equal if h[1] >= best_color - cfg.tie]
+    best_score = max(h[0] + h[1] for h in equal)  # of those, the best in shape and colour together
+    equal = [h for h in equal if h[0] + h[1] >= best_score - cfg.tie]
+    best_context = max(h[2] for h in equal)  # of those, the ones whose surroundings fit as well
+    equal = [h for h in equal if h[2] >= best_context - cfg.tie]
     fitness, _, _, rmse, T, _ = min(equal, key=lambda h: cost(h[4]))
     return RegionRegistration(transform=T, fitness=fitness, rmse=rmse, candidates=len(places))

@@ -160,6 +160,26 @@ def test_a_same_shape_object_of_another_colour_is_not_the_region():
     assert errors(blind.transform, truth, region.mean(0))[0] > 10.0
 
 
+def test_an_object_of_the_regions_colour_partly_hidden_is_the_region_over_a_full_view_of_another_colour():
+    """StackBlocks: identical target cubes fit 0.86-0.94 as other cubes hide parts of them from the cameras; a
+    target that fits a little worse than a distractor of another colour beside the demo's place is the region."""
+    rng = np.random.default_rng(9)
+    half = (0.02, 0.02, 0.02)
+    red, green = np.array([200, 30, 30]), np.array([30, 180, 40])
+    region = box_points([0.0, 0.0, 0.02], half, rng)
+    distractor, _ = moved(box_points([0.0, 0.0, 0.02], half, rng), 0.0, (0.03, 0.0, 0.0), region.mean(0))
+    target = box_points([0.0, 0.0, 0.02], half, rng)
+    target = target[~((target[:, 0] > 0.0199) & (target[:, 1] > -0.01))]  # most of one side hidden
+    target, truth = moved(target, 0.2, (-0.15, 0.1, 0.0), region.mean(0))
+    live = np.concatenate([distractor, target])
+    live_rgb = np.concatenate([np.tile(green, (len(distractor), 1)), np.tile(red, (len(target), 1))])
+    args = dict(region_rgb=np.tile(red, (len(region), 1)), demo_rgb=np.tile(red, (len(region), 1)), live_rgb=live_rgb)
+    result = register_region(region, region, live, **args)
+    assert errors(result.transform, truth, region.mean(0))[0] < 0.5 and 0.85 < result.fitness < 0.95
+    narrow = register_region(region, region, live, RegistrationConfig(fits=0.05), **args)
+    assert errors(narrow.transform, truth, region.mean(0))[0] > 10.0, "else the hidden side costs nothing"
+
+
 def test_a_same_shape_object_of_another_demo_objects_colour_is_that_object():
     """StackCups: the cup to pick gets a new colour in every layout, the base cup keeps its own; the base, nearer
     to where the picked cup was, is not the region, as its colour is another demo object's."""
