@@ -12,21 +12,24 @@ clustering and ICP.
 2. **4 degrees of freedom.** Table-top objects move by a turn about the vertical and a translation; every ICP
    result is projected onto that (its yaw kept, the region's centroid where ICP put it). Free 6-DoF fits flip
    small or flat regions.
-3. **Refinement on the region**: ICP of the region alone from every place whose context fits about as well as
-   the best, projected again.
-4. **Choice.** The region's fitness (the share of its points with a live point within ``inlier``) decides; hypotheses
-   within ``tie`` of the best are equal, as symmetric objects (a cube a quarter turn off, a cup at any angle) and
-   same-shape objects give. A fit that puts the region where the live hand put an object down, when the demo's region
-   was not where the demo's hand did (``occupied``), is that object (StackCups' third cup is not the stack) and is
-   dropped while another fit stands. A fit whose inliers are mostly of a colour that another object of the demo has,
-   and the region has not (``claimed``), is that other object and is dropped while another fit stands: StackCups'
-   base cup keeps its colour while the cups to pick get new ones. Of those left, the ones whose inliers also match in
-   colour (within ``tie`` of the best colour fitness) are kept: a cube like the target's but of another colour is a
-   worse fit. Colour only breaks ties, as a task may give its other objects new colours in every layout (StackCups'
-   cups 1 and 3). Of what is left, the one that moves the region least wins (its translation plus ``turn_cost``
-   metres per radian): least from the demo, or, given a ``prior`` (the policy passes the previous decision's motion
-   when this decision imitates the next demo frame: the same interaction goes on), least from where the prior puts
-   it, so that among same-shape objects the one the interaction started on stays chosen.
+3. **Refinement on the region**: ICP of the region alone from every place, projected again.
+4. **Choice.** The region's fitness (the share of its points with a live point within ``inlier``) decides which fits
+   hold its shape: those within ``fits`` of the best, as symmetric objects (a cube a quarter turn off, a cup at any
+   angle) and same-shape objects give, and as other objects hide parts of identical ones from the cameras. A fit that
+   puts the region at a place it is not (``occupied``: the policy passes where the live hand put an object down and
+   where the demo's hand takes what it goes to pick, unless the demo's region was there) is another object
+   (StackCups' third cup is not the stack, its first not the base) and is dropped while another fit stands. A fit
+   whose inliers are mostly of a colour that another object of the demo has, and the region has not (``claimed``), is
+   that other object and is dropped while another fit stands: StackCups' base cup keeps its colour while the cups to
+   pick get new ones. Of those left, the ones within ``tie`` of the best fitness plus colour fitness (the share of
+   points whose live point also matches in colour) are kept: a cube like the target's but of another colour is a
+   worse fit, and a target partly hidden still a better one. Colour only adds to the shape, as a task may give its
+   other objects new colours in every layout (StackCups' cups 1 and 3). Of those, the ones whose context fits within
+   ``tie`` of the best are kept: same-shape, same-colour parts of a fixture differ by what lies around them. Of what
+   is left, the one that moves the region least wins (its translation plus ``turn_cost`` metres per radian): least
+   from the demo, or, given a ``prior`` (the policy passes the previous decision's motion when this decision imitates
+   the next demo frame: the same interaction goes on), least from where the prior puts it, so that among same-shape
+   objects the one the interaction started on stays chosen.
 """
 
 from __future__ import annotations
@@ -72,7 +75,8 @@ class RegistrationConfig:
     fitness, which breaks ties between equally good fits: a cube like the target's but of another colour is a
     worse one"""
     tie: float = 0.05
-    """hypotheses whose fitness is within this of the best are equally good"""
+    """of the fits that hold the region's shape, those within this of the best fitness plus colour fitness are
+    equally good, and of those, the ones whose context fits within this of the best"""
     turn_cost: float = 0.05
     """metres of translation a radian of turn counts as when the least motion breaks a tie"""
     fits: float = 0.1
@@ -82,9 +86,9 @@ class RegistrationConfig:
     """of equally good fits, one whose inliers are over this share of another demo object's colour (and not the
     region's) is that object, and is dropped while another fit is not"""
     occupied: float = 0.06
-    """metres, horizontally: of equally good fits, one that puts the region's centroid this near a place where the
-    live hand put an object down (``register_region``'s ``occupied``) is that object, and is dropped while another fit
-    is not: StackCups' third cup is not the stack the second was put on"""
+    """metres, horizontally: of the fits that hold the region's shape, one that puts the region's centroid this near
+    a place it is not (``register_region``'s ``occupied``) is another object, and is dropped while another fit is
+    not"""
     region_eps: float = 0.025
     """``contact_region``: DBSCAN's neighbourhood radius for the demo cloud's segments; wider than ``segment_eps``,
     as the region network's 2048 demo points are sparser than the live cloud (at 2 cm a grocery box or the safe
@@ -412,8 +416,8 @@ def register_region(
     region's centroid (default: where it was in the demo, and every live segment that could hold it). ``prior``:
     the motion expected (the previous decision's, when it imitated the demo frame before this one): where it puts
     the region is one more place, and ties go to the least motion from it instead of from the demo. ``occupied``: (x, y)
-    of places where the live hand put an object down that the demo's region was not at (the caller decides):
-    a tie that puts the region within ``occupied`` of one is that object."""
+    of places the region is not at (the caller decides): a fit that puts it within ``cfg.occupied`` of one is
+    another object."""
     if len(region_xyz) == 0 or len(live_xyz) == 0:
         raise ValueError(f"registration needs points: the region has {len(region_xyz)}, the live cloud {len(live_xyz)}")
     colored = region_rgb is not None and demo_rgb is not None and live_rgb is not None
@@ -456,7 +460,7 @@ def register_region(
         hypotheses.append((fitness, color, context_fitness, rmse, T, claimed))
     best = max(h[0] for h in hypotheses)
     equal = [h for h in hypotheses if h[0] >= best - cfg.fits]  # those that fit the region's shape
-    if occupied:  # what the hand put down there, not the region
+    if occupied:  # another object there, not the region
         put = np.asarray(occupied)
         equal = [
             h for h in equal if np.linalg.norm(put - (h[4] @ [*pivot, 1])[:2], axis=1).min() >= cfg.occupied

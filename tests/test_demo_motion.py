@@ -207,6 +207,24 @@ def test_the_contact_regions_are_the_objects_the_demos_motions_work_on(demo):
 
 
 @torch.no_grad()
+def test_a_pick_is_told_where_the_demo_takes_what_it_picks(demo):
+    """The lid's approach leads to the jar: registering the lid, the policy knows the jar is not it."""
+    from manilong_ms.policy.manilong import ManiLongShotPolicy
+
+    policy = ManiLongShotPolicy()
+    policy.reset(demo)
+    oracle = OraclePolicy()
+    oracle.reset(demo)
+    picks = {k: j for k, j in enumerate(policy.destination) if j is not None}
+    assert picks, "the lid is picked"
+    for k, j in picks.items():
+        assert policy.carry[k] == "region" and policy.demo["gripper_open"][k] > 0.5 > policy.demo["gripper_open"][j]
+        names = [oracle.region(i, set(demo.decisions[i]["poses"])) for i in (k, j)]
+        assert names[0] != names[1] and "jar" in names[1], names
+    assert all(policy.destination[k] is None for k in range(len(policy.carry)) if policy.carry[k] != "region")
+
+
+@torch.no_grad()
 def test_positioning_brings_the_held_object_not_the_tcp_where_the_demos_went(demo):
     """A frame carried by its region while the hand holds the lid, which sits in the live hand 3.7 mm and 4.6 deg
     off the demo's: with positioning the action is the demo's corrected by that slip (``registration.grasp_offset``),

@@ -195,6 +195,8 @@ class ManiLongShotPolicy(Policy):
             """per frame, the frame (4, 4) of the vertical axis its region is a surface of revolution about, or None"""
             self.held_axes = self.held_object_axes()
         self.regions = masks
+        self.destination = self.destinations()
+        """per frame whose region the open hand goes to pick, the frame whose region it takes it to (or None)"""
         if self.routes:
             with self._timed("demo-routing"):
                 demo_state = robot_state(self.demo["qpos"], self.demo["step"]).to(self.device)
@@ -404,24 +406,60 @@ class ManiLongShotPolicy(Policy):
 
     def register(self, k: int, obs: Observation, learned: np.ndarray | None) -> RegionRegistration:
         """Geometric registration of demo frame ``k``'s predicted region onto the live cloud; ``learned`` (the
-        learned matcher's motion, for ``hybrid``) places the search where it puts the region."""
-        demo_xyz, demo_rgb = self.demo["xyz"][k].double().numpy(), self.demo["rgb"][k].numpy()
-        mask = self.regions[k].numpy()
-        region, region_rgb = demo_xyz[: len(mask)][mask], demo_rgb[: len(mask)][mask]
+        learned matcher's motion, for ``hybrid``) places the search where it puts the region. Where the region is
+        not: where the live hand put an object down and, when the open hand goes to pick the region, where the
+        demo's hand takes it (the stack a cup goes onto is not the cup), each unless the demo's region was there."""
+        region = self.region_points(k)
         places = None
         if learned is not None:
             pivot = region.mean(0)
             places = [learned[:3, :3] @ pivot + learned[:3, 3]]
-        live_xyz, live_rgb = np.asarray(obs.xyz), np.asarray(obs.rgb)
         prior = self.last_registration.transform if self.continues(k) and self.last_registration else None
-        centroid = region.mean(0)[:2]  # the live hand's put-downs where the demo's region was not
-        occupied = [
-            live for demo, live in self.put_down if np.linalg.norm(centroid - demo) >= self.registration.occupied
-        ]
-        self.last_registration = register_region(
+        centroid = region.mean(0)[:2]
+        elsewhere = [live for demo, live in self.put_down if self.apart(centroid, demo)]
+        j = self.destination[k]
+        if j is not None and self.apart(centroid, self.region_points(j).mean(0)[:2]):
+            pivot = self.region_points(j).mean(0)
+            taken_to = self.register_frame(j, obs, None, None, elsewhere).transform
+            elsewhere.append((taken_to[:3, :3] @ pivot + taken_to[:3, 3])[:2])
+        self.last_registration = self.register_frame(k, obs, places, prior, elsewhere)
+        return self.last_registration
+
+    def region_points(self, k: int) -> np.ndarray:
+        """Demo frame ``k``'s region, (n, 3) in the demo frame."""
+        mask = self.regions[k].numpy()
+        return self.demo["xyz"][k].double().numpy()[: len(mask)][mask]
+
+    def apart(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether two (x, y) places are further apart than the registration counts as the same place."""
+        return bool(np.linalg.norm(a - b) >= self.registration.occupied)
+
+    def register_frame(self, k, obs, places, prior, occupied) -> RegionRegistration:
+        """``register_region`` of demo frame ``k``'s region onto ``obs``'s cloud."""
+        demo_xyz, demo_rgb = self.demo["xyz"][k].double().numpy(), self.demo["rgb"][k].numpy()
+        mask = self.regions[k].numpy()
+        region, region_rgb = demo_xyz[: len(mask)][mask], demo_rgb[: len(mask)][mask]
+        live_xyz, live_rgb = np.asarray(obs.xyz), np.asarray(obs.rgb)
+        return register_region(
             region, demo_xyz, live_xyz, self.registration, places, region_rgb, demo_rgb, live_rgb, prior, occupied
         )
-        return self.last_registration
+
+    def destinations(self) -> list[int | None]:
+        """Per demo frame whose region the open hand goes to pick (it is carried by its region): the frame whose
+        region the hand then takes it to (the first region-carried frame that holds it); None elsewhere."""
+        n, out = len(self.demo), []
+        for k in range(n):
+            taken, closed = None, False
+            for i in range(k + 1, n) if self.carry[k] == "region" and self.demo["gripper_open"][k] > 0.5 else ():
+                holds = bool(self.demo["gripper_open"][i] < 0.5 and self.demo_opening[i] >= EMPTY_GRASP_BELOW)
+                if closed and not holds:
+                    break
+                closed = closed or holds
+                if holds and self.carry[i] == "region":
+                    taken = i
+                    break
+            out.append(taken)
+        return out
 
     def continues(self, k: int) -> bool:
         """Whether demo frame ``k`` goes on with the interaction of the last executed one: it is the next frame and
