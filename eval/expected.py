@@ -14,7 +14,7 @@ RESULTS = Path(manilong_ms.__file__).resolve().parents[1] / "results"
 
 WHY = dict(
     manilong="the demo's motion carried from the live gripper, or by registering the segment it leads to: most "
-    "drawer layouts, a fifth of StackCups', one in 25 of StackBlocks'",
+    "drawer layouts, three in four of StackCups' and of StackBlocks'",
     imop="the IMOP recipe with the same tiny networks",
     replay="the demonstration's poses open loop: a floor, they miss on a new layout",
     oracle="privileged ground-truth perception: the ceiling of planning and execution",
