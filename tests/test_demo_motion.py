@@ -150,14 +150,19 @@ def _moved_observation(demo, k: int, T: np.ndarray) -> Observation:
     return Observation(xyz, frame["rgb"], demo.robot["qpos"][step], T @ tcp, 0.08)
 
 
-@torch.no_grad()
-def test_a_relative_move_repeats_the_demos_motion_from_the_live_gripper_without_perception(demo):
+def _with_oracle(demo, **options):
+    """ManiLong-Shot (with ``options``) and the oracle, both reset on ``demo``."""
     from manilong_ms.policy.manilong import ManiLongShotPolicy
 
-    policy = ManiLongShotPolicy()
+    policy, oracle = ManiLongShotPolicy(**options), OraclePolicy()
     policy.reset(demo)
-    oracle = OraclePolicy()
     oracle.reset(demo)
+    return policy, oracle
+
+
+@torch.no_grad()
+def test_a_relative_move_repeats_the_demos_motion_from_the_live_gripper_without_perception(demo):
+    policy, oracle = _with_oracle(demo)
     assert policy.carry == oracle.carry, "the method and the oracle carry the demo's frames alike"
     assert {"hold", "gripper", "region"} <= set(policy.carry)
     T = yaw_about(0.4, np.array([0.1, 0.0, 0.0]), np.array([0.13, -0.04, 0.0]))
@@ -189,12 +194,7 @@ def test_without_relative_moves_every_action_is_carried_by_its_region(demo):
 def test_the_contact_regions_are_the_objects_the_demos_motions_work_on(demo):
     """Read from the demo's cloud and motion alone, each region-carried frame's region is the object the
     simulator's segmentation names for it (the oracle's ground truth), whole."""
-    from manilong_ms.policy.manilong import ManiLongShotPolicy
-
-    policy = ManiLongShotPolicy(regions="contact")
-    policy.reset(demo)
-    oracle = OraclePolicy()
-    oracle.reset(demo)
+    policy, oracle = _with_oracle(demo, regions="contact")
     frames = [k for k in range(len(policy.regions)) if policy.carry[k] == "region"]
     assert frames
     for k in frames:
@@ -209,12 +209,7 @@ def test_the_contact_regions_are_the_objects_the_demos_motions_work_on(demo):
 @torch.no_grad()
 def test_a_pick_is_told_where_the_demo_takes_what_it_picks(demo):
     """The lid's approach leads to the jar: registering the lid, the policy knows the jar is not it."""
-    from manilong_ms.policy.manilong import ManiLongShotPolicy
-
-    policy = ManiLongShotPolicy()
-    policy.reset(demo)
-    oracle = OraclePolicy()
-    oracle.reset(demo)
+    policy, oracle = _with_oracle(demo)
     picks = {k: j for k, j in enumerate(policy.destination) if j is not None}
     assert picks, "the lid is picked"
     for k, j in picks.items():

@@ -409,7 +409,7 @@ class ManiLongShotPolicy(Policy):
         learned matcher's motion, for ``hybrid``) places the search where it puts the region. Where the region is
         not: where the live hand put an object down and, when the open hand goes to pick the region, where the
         demo's hand takes it (the stack a cup goes onto is not the cup), each unless the demo's region was there."""
-        region = self.region_points(k)
+        region = self.region_of(k, self.demo["xyz"][k].double().numpy())
         places = None
         if learned is not None:
             pivot = region.mean(0)
@@ -418,27 +418,34 @@ class ManiLongShotPolicy(Policy):
         centroid = region.mean(0)[:2]
         elsewhere = [live for demo, live in self.put_down if self.apart(centroid, demo)]
         j = self.destination[k]
-        if j is not None and self.apart(centroid, self.region_points(j).mean(0)[:2]):
-            pivot = self.region_points(j).mean(0)
-            taken_to = self.register_frame(j, obs, None, None, elsewhere).transform
-            elsewhere.append((taken_to[:3, :3] @ pivot + taken_to[:3, 3])[:2])
+        if j is not None:
+            pivot = self.region_of(j, self.demo["xyz"][j].double().numpy()).mean(0)
+            if self.apart(centroid, pivot[:2]):
+                taken_to = self.register_frame(j, obs, None, None, elsewhere).transform
+                elsewhere.append((taken_to[:3, :3] @ pivot + taken_to[:3, 3])[:2])
         self.last_registration = self.register_frame(k, obs, places, prior, elsewhere)
         return self.last_registration
 
-    def region_points(self, k: int) -> np.ndarray:
-        """Demo frame ``k``'s region, (n, 3) in the demo frame."""
+    def region_of(self, k: int, values: np.ndarray) -> np.ndarray:
+        """The rows of demo frame ``k``'s per-point ``values`` (its xyz or rgb) that are in its region."""
         mask = self.regions[k].numpy()
-        return self.demo["xyz"][k].double().numpy()[: len(mask)][mask]
+        return values[: len(mask)][mask]
 
     def apart(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Whether two (x, y) places are further apart than the registration counts as the same place."""
         return bool(np.linalg.norm(a - b) >= self.registration.occupied)
 
-    def register_frame(self, k, obs, places, prior, occupied) -> RegionRegistration:
+    def register_frame(
+        self,
+        k: int,
+        obs: Observation,
+        places: list[np.ndarray] | None,
+        prior: np.ndarray | None,
+        occupied: list[np.ndarray],
+    ) -> RegionRegistration:
         """``register_region`` of demo frame ``k``'s region onto ``obs``'s cloud."""
         demo_xyz, demo_rgb = self.demo["xyz"][k].double().numpy(), self.demo["rgb"][k].numpy()
-        mask = self.regions[k].numpy()
-        region, region_rgb = demo_xyz[: len(mask)][mask], demo_rgb[: len(mask)][mask]
+        region, region_rgb = self.region_of(k, demo_xyz), self.region_of(k, demo_rgb)
         live_xyz, live_rgb = np.asarray(obs.xyz), np.asarray(obs.rgb)
         return register_region(
             region, demo_xyz, live_xyz, self.registration, places, region_rgb, demo_rgb, live_rgb, prior, occupied
