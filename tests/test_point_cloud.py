@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 import sapien
 
+from manilong_ms.assets.primitives import PART_SEPARATOR
 from manilong_ms.observation import Observation
 from manilong_ms.tasks import TASKS
 from manilong_ms.tasks.base import PointCloudConfig
@@ -48,6 +49,21 @@ def test_every_task_object_is_seen(env, captured):
     hidden = set(base.hidden_at_reset)
     assert hidden <= movable, f"declared hidden but not in the scene: {hidden - movable}"
     assert len(movable - seen - hidden) <= 1, f"not seen: {movable - seen}"
+
+
+def test_no_object_is_flatter_than_the_table_clearance(env):
+    """The point cloud drops what lies within ``table_clearance`` of the table top, so an object whose top is that low
+    is never seen (BlockPyramid's 1 mm target plane left the pyramid's place unseen; ``test_every_task_object_is_seen``
+    lets one object go unseen, as a cube in a closed drawer is)."""
+    base = env.unwrapped
+    clearance = base.point_cloud_config.table_clearance
+    flat = set()
+    for actor in base.scene.actors.values():
+        name = actor.name.split(PART_SEPARATOR)[0]
+        mesh = actor.get_first_collision_mesh(to_world_frame=True)
+        if base.object_class(name) not in ("table", "ground") and mesh is not None and mesh.bounds[1][2] <= clearance:
+            flat.add(name)
+    assert not flat - set(base.hidden_at_reset), f"flatter than the table clearance ({clearance} m): {flat}"
 
 
 def test_every_mark_on_the_table_is_seen(env, captured):

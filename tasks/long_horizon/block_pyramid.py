@@ -30,7 +30,7 @@ CUBE_HALF = CUBE_EDGE / 2
 CUBE_MASS = 0.053  # RLBench's
 GAP = 0.0125  # between neighbouring cubes of a layer, as RLBench's demo slots leave
 PITCH = CUBE_EDGE + GAP  # 5 cm: the base cubes at y = -5, 0, +5 cm, the middle ones at +-2.5 cm, the top at 0
-PLANE_HALF = (0.025, 0.08, 0.0005)  # RLBench's 5 x 16 cm target plane, 1 mm thick
+PLANE_HALF = (0.025, 0.08, 0.005)  # RLBench's 5 x 16 cm target plane, 1 cm thick here (see the docstring)
 LAYERS = (  # RLBench's three detectors: (half length in y, bottom, top above the plane's top), 3 cm thick in x
     (0.07, 0.0017, 0.0317),
     (0.04, 0.038, 0.068),
@@ -78,7 +78,9 @@ class BlockPyramidEnv(TargetCubesEnv):
     **Randomizations:**
     - variation v in 0..19: the target cubes get RLBench colour v, the distractors one other random colour;
     - the plane lies at the workspace centre, turned about the vertical uniformly in [-pi/8, pi/8] (RLBench's
-      base rotation); the two pre-placed cubes stand on it at y = -+5 cm in its frame, turned with it;
+      base rotation); the two pre-placed cubes stand on it at y = -+5 cm in its frame, turned with it. It is 1 cm
+      thick where RLBench's is 1 mm: the point cloud drops what lies within ``table_clearance`` (5 mm) of the table
+      top, so a 1 mm plane is not seen, and the base's place is then told only by two cubes like the four to pick;
     - the other 10 cubes (4 targets, 6 distractors) are placed uniformly in x in [-0.25, 0.10], y in
       [-0.28, 0.28] (RLBench's spawn planes shrunk to the xArm7's reach), at least 8 cm apart and 15 cm from
       the plane's centre, yaw uniform in [-pi/4, pi/4].
