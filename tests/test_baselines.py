@@ -12,7 +12,7 @@ from manilong_ms.decompose import keyframes
 from manilong_ms.demos import DemoError, load_demo
 from manilong_ms.eval.protocol import Protocol
 from manilong_ms.eval.rollout import gripper_command, run_episode
-from manilong_ms.geometry import HALF_TURN, axis_turn, pose_array_matrix, pose_matrix, turn_angle, yaw_shift
+from manilong_ms.geometry import HALF_TURN, axis_turn, pose_array_matrix, pose_gap, pose_matrix, yaw_shift
 from manilong_ms.labels import held_objects
 from manilong_ms.observation import Observation, Segmentation
 from manilong_ms.policy import policy_factory
@@ -169,32 +169,32 @@ def test_a_symmetric_region_keeps_its_true_turn_where_the_layout_sets_it(demos, 
 
 
 @pytest.mark.slow
-def test_a_symmetric_object_is_carried_with_the_least_turn_of_the_hand(demos):
-    """The hand carrying a cube to the stack is turned by 80 degrees about the vertical, the cube with it, the stack
-    as in the demo: the quarter-turn symmetric cube goes down turned 10 degrees from the demo's, and the hand turns
-    that little, not 80 degrees back (a dragged rope end turned so pulled the rope's other end out of its zone)."""
+def test_a_symmetric_object_is_put_down_with_the_hand_standing_as_the_demos(demos):
+    """The hand carrying a cube to the stack is turned about the vertical, the cube with it, the stack as in the
+    demo: the quarter-turn symmetric cube goes down turned so that the hand stands over the stack as the demo's does,
+    or half turned (the fingers open along the same line), whichever is the lesser turn: turned by 80 degrees, the
+    hand turns back to the demo's stance, not 10 degrees short of it (BlockPyramid's fingers, opened along the row,
+    pushed the cubes placed before apart); turned by 100, on to the half turn."""
     demo = load_demo(demos[STACK])
     k = [f["label"] for f in demo.decisions].index("above_pad_1")
     oracle = OraclePolicy()
     oracle.reset(demo)
     assert "target_cube_1" in held_objects(demo, demo.decisions[k]["step"])
     tcp = oracle.table["tcp"][k].double().numpy()
-    demo_turn = turn_angle(np.linalg.inv(tcp) @ oracle.table["action"][k].double().numpy())
+    demo_place = oracle.table["action"][k].double().numpy()
     held = pose_array_matrix(demo.decisions[k]["poses"]["target_cube_1"])
-    turns = {}
-    for spin in (0.0, np.radians(80)):
+    for spin, stance in ((0.0, 0.0), (80.0, 0.0), (100.0, 180.0), (-100.0, 180.0)):
         about = np.eye(4)
         about[:3, 3] = tcp[:3, 3]
-        T = about @ axis_turn(spin) @ np.linalg.inv(about)  # the hand and the cube turned about the TCP's vertical
+        T = about @ axis_turn(np.radians(spin)) @ np.linalg.inv(about)  # the hand and the cube turned about the TCP
         oracle.reset(demo)
         oracle.decision = k
         obs, seg = _moved_scene(demo, oracle, k, np.eye(4))
         w, x, y, z = _quat((T @ held)[:3, :3])
         poses = {**seg.poses, "target_cube_1": np.array([*(T @ held)[:3, 3], w, x, y, z])}
         action = oracle.act(dataclasses.replace(obs, tcp_pose=T @ tcp), Segmentation(seg.ids, seg.id_map, poses))
-        turns[spin] = abs(turn_angle(np.linalg.inv(T @ tcp) @ action.pose) - demo_turn)
-    assert turns[0.0] < np.radians(2), "the demo's own turn"
-    assert abs(turns[np.radians(80)] - np.radians(10)) < np.radians(3), np.degrees(turns[np.radians(80)])
+        metres, degrees = pose_gap(action.pose, demo_place)
+        assert metres < 0.002 and abs(degrees - stance) < 2, (spin, metres, degrees)
 
 
 def test_the_oracle_forgets_the_hands_offset_only_where_a_new_grasp_starts(demos):

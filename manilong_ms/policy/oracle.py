@@ -20,8 +20,10 @@ ManiLong-Shot follows too):
   pairs, or pairs along a strip: ``MIN_SPREAD``) the true motion T is used directly. While the
   gripper holds an object, the pose also corrects for where that object sits in the live grasp against the demo's
   (the true counterpart of the positioning network): the held object, not the TCP, is brought to its demo pose
-  relative to the region, or, for a symmetric object, to the equivalent of that pose nearest how it is held now
-  (the least turn of the hand).
+  relative to the region, or, for a symmetric object, to the equivalent of that pose that puts the hand where the
+  demo's stands against the region (``symmetric_place``): a cube the live hand took by its other pair of faces is
+  put down with the fingers opening across BlockPyramid's row, as the demo's do, not along it into the cubes placed
+  before.
 """
 
 from __future__ import annotations
@@ -31,10 +33,12 @@ import torch
 
 from manilong_ms.demos import Demo, DemoError
 from manilong_ms.geometry import (
+    HALF_TURN,
     axis_turn,
     mutual_nearest,
     pose_array_matrix,
     pose_from_correspondence,
+    pose_gap,
     transform_points,
     turn_angle,
 )
@@ -74,6 +78,19 @@ def symmetric_equivalent(pose: np.ndarray, near: np.ndarray, symmetry: tuple[int
     if order > 0:
         turn = 2 * np.pi / order * np.round(turn * order / (2 * np.pi))
     return pose @ axis_turn(turn, axis)
+
+
+def symmetric_place(
+    place: np.ndarray, hand: np.ndarray, live: np.ndarray, grasp: np.ndarray, symmetry: tuple[int, str] | None
+) -> np.ndarray:
+    """Where a held object goes: ``place`` (4x4, the demo's place of the object, carried by the region), for an
+    object with ``symmetry`` turned to the equivalent whose hand (the object held as now, ``grasp``: its pose in the
+    TCP's frame) stands as ``hand`` (the demo's TCP there) or half turned about its approach axis (the fingers open
+    along the same line), of those two the one nearer the object's ``live`` pose (the lesser turn of the hand)."""
+    if symmetry is None:
+        return place
+    stands = (symmetric_equivalent(place, hand @ turn @ grasp, symmetry) for turn in (np.eye(4), HALF_TURN))
+    return min(stands, key=lambda pose: pose_gap(pose, live)[1])
 
 
 def _spread(points: np.ndarray) -> float:
@@ -181,8 +198,7 @@ class OraclePolicy(Policy):
             symmetry = self.symmetry(name)
             live = pose_array_matrix(seg.poses[name])
             live_grasp = np.linalg.inv(obs.tcp_pose) @ live
-            # where it goes, turned to the equivalent nearest how it is held now: the least turn of the hand
-            target = symmetric_equivalent(pose @ demo_grasp, live, symmetry)
+            target = symmetric_place(pose @ demo_grasp, pose, live, live_grasp, symmetry)
             pose = target @ np.linalg.inv(live_grasp)
             equivalents = turned_about_object(pose, live_grasp, symmetry)
         return pose, reference, equivalents
