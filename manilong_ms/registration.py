@@ -18,7 +18,10 @@ clustering and ICP.
    angle) and same-shape objects give, and as other objects hide parts of identical ones from the cameras. A fit that
    puts the region at a place it is not (``occupied``: the policy passes where the live hand put an object down and
    where the demo's hand takes what it goes to pick, unless the demo's region was there) is another object
-   (StackCups' third cup is not the stack, its first not the base) and is dropped while another fit stands. A fit
+   (StackCups' third cup is not the stack, its first not the base) and is dropped while another fit stands. Where
+   the live hand put an object down (``put_down``) is known, not estimated: a fit there is dropped whatever its
+   fitness while any hypothesis lies elsewhere (EmptyContainer's second object, another shape than the first in
+   the live layout, fits worse than the first one, put down in the small tray). A fit
    whose inliers are mostly of a colour that another object of the demo has, and the region has not (``claimed``), is
    that other object and is dropped while another fit stands: StackCups' base cup keeps its colour while the cups to
    pick get new ones. Of those left, the ones within ``tie`` of the best fitness plus colour fitness (the share of
@@ -398,6 +401,13 @@ def vertical_axis(xyz: np.ndarray, cfg: RegistrationConfig = RegistrationConfig(
     return fit.x[:2] if np.median(np.abs(fit.fun)) <= cfg.axis_fit * radius else None
 
 
+def _away(hypotheses: list[tuple], places: list[np.ndarray], pivot: np.ndarray, distance: float) -> list[tuple]:
+    """The hypotheses (their motion is item 4) that put ``pivot`` at least ``distance`` from every (x, y) of
+    ``places``."""
+    put = np.asarray(places)
+    return [h for h in hypotheses if np.linalg.norm(put - (h[4] @ [*pivot, 1])[:2], axis=1).min() >= distance]
+
+
 def register_region(
     region_xyz: np.ndarray,
     demo_xyz: np.ndarray,
@@ -409,6 +419,7 @@ def register_region(
     live_rgb: np.ndarray | None = None,
     prior: np.ndarray | None = None,
     occupied: list[np.ndarray] | None = None,
+    put_down: list[np.ndarray] | None = None,
 ) -> RegionRegistration:
     """Registers the region (its points in the demo frame, ``region_xyz`` (n, 3)) onto the live cloud
     (``live_xyz`` (m, 3)), its context taken from the demo frame's whole cloud ``demo_xyz``; with the clouds'
@@ -417,7 +428,8 @@ def register_region(
     the motion expected (the previous decision's, when it imitated the demo frame before this one): where it puts
     the region is one more place, and ties go to the least motion from it instead of from the demo. ``occupied``: (x, y)
     of places the region is not at (the caller decides): a fit that puts it within ``cfg.occupied`` of one is
-    another object."""
+    another object. ``put_down``: (x, y) of places where the live hand put another object down: a hypothesis within
+    ``cfg.occupied`` of one is out whatever its fitness, while one lies elsewhere."""
     if len(region_xyz) == 0 or len(live_xyz) == 0:
         raise ValueError(f"registration needs points: the region has {len(region_xyz)}, the live cloud {len(live_xyz)}")
     colored = region_rgb is not None and demo_rgb is not None and live_rgb is not None
@@ -458,13 +470,12 @@ def register_region(
         T = _icp(region, live.pcd, T, cfg.fine_distance, pivot)
         fitness, color, rmse, claimed = live.fitness(region, T, claims)
         hypotheses.append((fitness, color, context_fitness, rmse, T, claimed))
+    if put_down:  # the object the live hand put there, not the region, however well it fits
+        hypotheses = _away(hypotheses, put_down, pivot, cfg.occupied) or hypotheses
     best = max(h[0] for h in hypotheses)
     equal = [h for h in hypotheses if h[0] >= best - cfg.fits]  # those that fit the region's shape
     if occupied:  # another object there, not the region
-        put = np.asarray(occupied)
-        equal = [
-            h for h in equal if np.linalg.norm(put - (h[4] @ [*pivot, 1])[:2], axis=1).min() >= cfg.occupied
-        ] or equal
+        equal = _away(equal, occupied, pivot, cfg.occupied) or equal
     # a fit mostly of another demo object's colour is that object (StackCups' base cup keeps its colour)
     equal = [h for h in equal if h[5] <= cfg.claimed] or equal
     best_score = max(h[0] + h[1] for h in equal)  # of those, the best in shape and colour together

@@ -216,6 +216,24 @@ def test_a_same_shape_object_where_the_hand_put_one_down_is_that_one():
     assert errors(put.transform, truth, region.mean(0))[0] < 0.5
 
 
+def test_nothing_where_the_hand_put_an_object_down_is_the_region_however_well_it_fits():
+    """EmptyContainer's second object: in the live layout the objects have other shapes than the demo's, and the one
+    the hand put down in the small tray fits the region better than the one still to pick. Where the live hand put
+    an object down is known, so that fit is out; a place only estimated (``occupied``) drops a fit only for an
+    equally good one elsewhere."""
+    rng = np.random.default_rng(9)
+    region = box_points([0.0, 0.0, 0.02], (0.02, 0.02, 0.02), rng)
+    other_shape = box_points([0.0, 0.0, 0.015], (0.035, 0.012, 0.015), rng)
+    to_pick, truth = moved(other_shape, 0.4, (0.05, 0.05, 0.0), region.mean(0))
+    put, _ = moved(box_points([0.0, 0.0, 0.02], (0.02, 0.02, 0.02), rng), 0.0, (-0.1, 0.25, 0.0), region.mean(0))
+    live = np.concatenate([to_pick, put])
+    place = [put.mean(0)[:2]]
+    estimated = register_region(region, region, live, occupied=place)
+    assert errors(estimated.transform, truth, region.mean(0))[0] > 10.0, "the better fit stands against a worse one"
+    known = register_region(region, region, live, put_down=place)
+    assert errors(known.transform, truth, region.mean(0))[0] < 3.0
+
+
 def test_the_contact_region_is_the_whole_object_the_demos_motion_leads_to():
     rng = np.random.default_rng(4)
     target = box_points((0.0, 0.0, 0.02), (0.02, 0.02, 0.02), rng)

@@ -407,8 +407,9 @@ class ManiLongShotPolicy(Policy):
     def register(self, k: int, obs: Observation, learned: np.ndarray | None) -> RegionRegistration:
         """Geometric registration of demo frame ``k``'s predicted region onto the live cloud; ``learned`` (the
         learned matcher's motion, for ``hybrid``) places the search where it puts the region. Where the region is
-        not: where the live hand put an object down and, when the open hand goes to pick the region, where the
-        demo's hand takes it (the stack a cup goes onto is not the cup), each unless the demo's region was there."""
+        not: where the live hand put an object down (``put_down``, however well it fits there) and, when the open
+        hand goes to pick the region, where the demo's hand takes it (``occupied``: the stack a cup goes onto is not
+        the cup), each unless the demo's region was there."""
         region = self.region_of(k, self.demo["xyz"][k].double().numpy())
         places = None
         if learned is not None:
@@ -416,20 +417,26 @@ class ManiLongShotPolicy(Policy):
             places = [learned[:3, :3] @ pivot + learned[:3, 3]]
         prior = self.last_registration.transform if self.continues(k) and self.last_registration else None
         centroid = region.mean(0)[:2]
-        elsewhere = [live for demo, live in self.put_down if self.apart(centroid, demo)]
+        occupied = []
         j = self.destination[k]
         if j is not None:
             pivot = self.region_of(j, self.demo["xyz"][j].double().numpy()).mean(0)
             if self.apart(centroid, pivot[:2]):
-                taken_to = self.register_frame(j, obs, None, None, elsewhere).transform
-                elsewhere.append((taken_to[:3, :3] @ pivot + taken_to[:3, 3])[:2])
-        self.last_registration = self.register_frame(k, obs, places, prior, elsewhere)
+                taken_to = self.register_frame(j, obs, None, None, [], self.put_down_apart(pivot[:2])).transform
+                occupied.append((taken_to[:3, :3] @ pivot + taken_to[:3, 3])[:2])
+        put_down = self.put_down_apart(centroid)
+        self.last_registration = self.register_frame(k, obs, places, prior, occupied, put_down)
         return self.last_registration
 
     def region_of(self, k: int, values: np.ndarray) -> np.ndarray:
         """The rows of demo frame ``k``'s per-point ``values`` (its xyz or rgb) that are in its region."""
         mask = self.regions[k].numpy()
         return values[: len(mask)][mask]
+
+    def put_down_apart(self, centroid: np.ndarray) -> list[np.ndarray]:
+        """Where the live hand put an object down, of the put-downs whose demo place is apart from ``centroid`` (x, y:
+        a demo region's): what lies there is that object, not the region."""
+        return [live for demo, live in self.put_down if self.apart(centroid, demo)]
 
     def apart(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Whether two (x, y) places are further apart than the registration counts as the same place."""
@@ -442,13 +449,24 @@ class ManiLongShotPolicy(Policy):
         places: list[np.ndarray] | None,
         prior: np.ndarray | None,
         occupied: list[np.ndarray],
+        put_down: list[np.ndarray],
     ) -> RegionRegistration:
         """``register_region`` of demo frame ``k``'s region onto ``obs``'s cloud."""
         demo_xyz, demo_rgb = self.demo["xyz"][k].double().numpy(), self.demo["rgb"][k].numpy()
         region, region_rgb = self.region_of(k, demo_xyz), self.region_of(k, demo_rgb)
         live_xyz, live_rgb = np.asarray(obs.xyz), np.asarray(obs.rgb)
         return register_region(
-            region, demo_xyz, live_xyz, self.registration, places, region_rgb, demo_rgb, live_rgb, prior, occupied
+            region,
+            demo_xyz,
+            live_xyz,
+            self.registration,
+            places,
+            region_rgb,
+            demo_rgb,
+            live_rgb,
+            prior,
+            occupied,
+            put_down,
         )
 
     def destinations(self) -> list[int | None]:
