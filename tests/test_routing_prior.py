@@ -108,6 +108,25 @@ def test_a_hand_closed_on_nothing_goes_on_where_the_demo_closed_on_nothing_too(p
     assert int(policy.route_prior(0.0).argmax()) == closing + 1
 
 
+def test_only_letting_go_of_what_the_demos_hand_held_is_a_put_down(policy):
+    """The open approach a missed grasp goes back to opens the closed live hand too, but puts nothing down: were it
+    a put-down, registration would rule the object out where the hand missed it."""
+    policy.reset(policy.demo_record)
+    closing = _closing_frame(policy)
+    _executed(policy, closing, gripper_open=False)
+    _executed(policy, policy.approach_before(closing), gripper_open=True)
+    assert policy.put_down == []
+    table = policy.demo
+    release = next(
+        j
+        for j in range(len(table))
+        if table["gripper_open"][j] < 0.5 < table["action_gripper_open"][j] and policy.demo_opening[j] > 0.001
+    )
+    _executed(policy, release - 1, gripper_open=False)
+    _executed(policy, release, gripper_open=True)
+    assert len(policy.put_down) == 1
+
+
 def test_registration_carries_the_motion_on_only_within_one_interaction(policy):
     """The previous decision's motion is the registration's prior for the next demo frame, unless that frame
     starts a new interaction (pre-contact after post-contact) or is not the next one."""

@@ -503,6 +503,7 @@ class ManiLongShotPolicy(Policy):
             action.gripper_open
             and not self.gripper_open
             and k is not None
+            and self.demo["gripper_open"][k] < 0.5  # the demo's hand closed at k: not the approach after a miss
             and self.demo_opening[k] >= EMPTY_GRASP_BELOW
         ):
             self.put_down.append((self.demo["action"][k, :2, 3].double().numpy(), action.pose[:2, 3].copy()))
