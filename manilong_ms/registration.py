@@ -16,8 +16,8 @@ clustering and ICP.
 4. **Choice.** The region's fitness (the share of its points with a live point within ``inlier``) decides which fits
    hold its shape: those within ``fits`` of the best, as symmetric objects (a cube a quarter turn off, a cup at any
    angle) and same-shape objects give, and as other objects hide parts of identical ones from the cameras. A fit that
-   puts the region at a place it is not (``occupied``: the policy passes where the live hand put an object down and
-   where the demo's hand takes what it goes to pick, unless the demo's region was there) is another object
+   puts the region at a place it is not (``occupied``: the policy passes where the demo's hand takes what it goes to
+   pick, unless the demo's region was there) is another object
    (StackCups' third cup is not the stack, its first not the base) and is dropped while another fit stands. Where
    the live hand put an object down (``put_down``) is known, not estimated: a fit there is dropped whatever its
    fitness while any hypothesis lies elsewhere (EmptyContainer's second object, another shape than the first in

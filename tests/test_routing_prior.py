@@ -9,6 +9,7 @@ from manilong_ms.demos import load_demo
 from manilong_ms.geometry import pose_matrix
 from manilong_ms.observation import Observation
 from manilong_ms.policy.base import Action
+from manilong_ms.policy.manilong import EMPTY_GRASP_BELOW
 
 TASK = "ManiLong-CloseJar-v1"
 
@@ -120,7 +121,8 @@ def test_only_letting_go_of_what_the_demos_hand_held_is_a_put_down(policy):
     release = next(
         j
         for j in range(len(table))
-        if table["gripper_open"][j] < 0.5 < table["action_gripper_open"][j] and policy.demo_opening[j] > 0.001
+        if table["gripper_open"][j] < 0.5 < table["action_gripper_open"][j]
+        and policy.demo_opening[j] >= EMPTY_GRASP_BELOW
     )
     _executed(policy, release - 1, gripper_open=False)
     _executed(policy, release, gripper_open=True)
